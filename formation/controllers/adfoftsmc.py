@@ -1,0 +1,154 @@
+"""ADFOFTSMC, the consistent fractional-order law (the project's resolution of the paper).
+
+Sliding variable (eq. 22, Caputo derivative):  S = D^a e + alpha1 e + alpha2 sig^b(e),  b = beta1/beta2.
+With Caputo, dS/dt = I^(1-a)[e''] + d/dt[alpha1 e + alpha2 sig^b(e)], so the control reaches S
+only through the fractional integral I^(1-a). The paper's eq. (25) sets dS/dt = 0 as if e''
+entered directly (true only for a = 1). The consistent law inverts I^(1-a) with D^(1-a):
+
+    w = d/dt[alpha1 e + alpha2 sig^b(e)] + k_s S + (rho + eta) sat(S / phi)
+    u = (1 / kappa) [ sum_j a_ij u_j + b_i u_n - D^(1-a)_RL w ]
+
+which gives dS/dt = -k_s S - (rho + eta) sat(S/phi) + disturbance. For a = 1 it is the
+integer-order law (25) + (26), with D^1 e taken as the measured e' and D^0 the identity.
+
+Adaptation (default "leaky"): rho' = gamma [(|S| - eps)_+ - leakage rho], projected onto
+[0, rho_max]; the paper's law (28) is available as ``adaptation = "paper"``.
+Switching: a boundary layer sat(S/phi) by default, ``switching = "sign"`` for the printed sign().
+With a < 1, S = 0 gives D^a e = -g(e), whose solutions decay as a power law: no finite-time claim.
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass
+
+import numpy as np
+
+from ..config import require
+from ..fractional import CaputoL1, GrunwaldLetnikov
+from .base import FormationLaw, LawOutput, boundary_layer, terminal
+
+
+@dataclass(frozen=True)
+class SurfaceGains:
+    """Gains of the fractional fast-terminal sliding surface (paper, Section 4)."""
+
+    alpha1: float = 0.5
+    alpha2: float = 1.0
+    beta1: int = 7
+    beta2: int = 9
+    order: float = 0.78  # a, the Caputo order of D^a e
+    gamma: float = 10.0  # adaptation rate
+    terminal_patch: float = 1e-3  # |e| (m) below which sig^b is replaced by its C1 patch
+    memory_s: float = math.inf  # fractional memory window; inf keeps every sample
+
+    @property
+    def power(self) -> float:
+        return self.beta1 / self.beta2
+
+    def check(self, where: str) -> None:
+        require(self.alpha1 > 0, where, "alpha1", self.alpha1, "must be > 0")
+        require(self.alpha2 > 0, where, "alpha2", self.alpha2, "must be > 0")
+        for key in ("beta1", "beta2"):
+            v = getattr(self, key)
+            require(v > 0 and v % 2 == 1, where, key, v, "must be a positive odd integer")
+        require(
+            self.beta1 < self.beta2 < 2 * self.beta1,
+            where,
+            "beta2",
+            self.beta2,
+            f"need beta1 < beta2 < 2 beta1 (beta1 = {self.beta1})",
+        )
+        require(0.0 < self.order <= 1.0, where, "order", self.order, "the fractional order must be in (0, 1]")
+        require(self.gamma > 0, where, "gamma", self.gamma, "must be > 0")
+        require(self.terminal_patch > 0, where, "terminal_patch", self.terminal_patch, "must be > 0")
+        require(self.memory_s > 0, where, "memory_s", self.memory_s, "must be > 0 (inf: full memory)")
+
+    def window(self, h: float) -> int | None:
+        return None if math.isinf(self.memory_s) else max(1, int(round(self.memory_s / h)))
+
+
+@dataclass(frozen=True)
+class AdfoftsmcGains(SurfaceGains):
+    """Consistent fractional-order law. "auto" widths follow CONTROL design notes (tied to the rate)."""
+
+    k_s: float = 2.0  # linear reaching gain
+    eta: float = 0.2  # constant part of the switching gain
+    rho0: float = 0.0  # initial adaptive gain
+    rho_max: float = 5.0  # projection bound of the adaptive gain
+    leakage: float = 0.1  # sigma-modification of the leaky adaptation (1/s per unit gamma)
+    boundary_layer: float | str = "auto"  # phi; "auto": max(0.05, (rho_max+eta) h / (0.5 - k_s h))
+    dead_zone: float | str = "auto"  # eps of the adaptation; "auto": 0.2 phi
+    switching: str = "sat"  # "sat" (boundary layer) or "sign" (as printed)
+    adaptation: str = "leaky"  # "leaky" (projected, with dead zone) or "paper" (eq. 28)
+
+    def check(self, where: str) -> None:
+        super().check(where)
+        for key in ("k_s", "eta", "rho_max"):
+            v = getattr(self, key)
+            require(v >= 0, where, key, v, "must be >= 0")
+        require(0 <= self.rho0 <= self.rho_max, where, "rho0", self.rho0, f"must be in [0, rho_max = {self.rho_max}]")
+        require(self.leakage >= 0, where, "leakage", self.leakage, "must be >= 0")
+        for key in ("boundary_layer", "dead_zone"):
+            v = getattr(self, key)
+            require(v == "auto" or (isinstance(v, float) and v >= 0), where, key, v, 'must be "auto" or a number >= 0')
+        require(
+            not (self.boundary_layer == 0.0 and self.switching == "sat"),
+            where,
+            "boundary_layer",
+            0.0,
+            'a zero boundary layer is sign(); say switching = "sign"',
+        )
+        require(self.switching in ("sat", "sign"), where, "switching", self.switching, 'must be "sat" or "sign"')
+        require(
+            self.adaptation in ("leaky", "paper"), where, "adaptation", self.adaptation, 'must be "leaky" or "paper"'
+        )
+
+    def widths(self, h: float) -> tuple[float, float]:
+        """(phi, eps) for control period ``h`` (s)."""
+        if self.boundary_layer == "auto":
+            phi = boundary_layer(self.rho_max, self.eta, self.k_s, h)
+        else:
+            phi = float(self.boundary_layer)
+        eps = 0.2 * phi if self.dead_zone == "auto" else float(self.dead_zone)
+        return phi, eps
+
+
+class Adfoftsmc(FormationLaw):
+    name = "adfoftsmc"
+
+    def __init__(self, gains: AdfoftsmcGains, kappa: float, h: float):
+        super().__init__(gains, kappa, h)
+        g = gains
+        self.integer_order = g.order == 1.0
+        window = g.window(h)
+        self._caputo = None if self.integer_order else CaputoL1(g.order, h, channels=2, window=window)
+        self._rl = None if self.integer_order else GrunwaldLetnikov(1.0 - g.order, h, channels=2, window=window)
+        self.phi, self.eps = g.widths(h)
+        self.rho = np.full(2, g.rho0)
+
+    def _switch(self, s: np.ndarray) -> np.ndarray:
+        if self.gains.switching == "sign":
+            return np.sign(s)
+        return np.minimum(np.maximum(s / self.phi, -1.0), 1.0)
+
+    def step(self, e, edot, coupling, neighbour_abs_s):
+        g = self.gains
+        term, slope = terminal(e, g.power, g.terminal_patch)
+        d_a_e = edot if self.integer_order else self._caputo.step(e)
+        s = d_a_e + g.alpha1 * e + g.alpha2 * term
+        w = (g.alpha1 + g.alpha2 * slope) * edot + g.k_s * s + (self.rho + g.eta) * self._switch(s)
+        w_frac = w if self.integer_order else self._rl.step(w)
+        u = (coupling - w_frac) / self.kappa
+        rho_now = self.rho.copy()
+        self._adapt(s, neighbour_abs_s)
+        return LawOutput(u=u, u_shared=u, S=s, rho=rho_now)
+
+    def _adapt(self, s: np.ndarray, neighbour_abs_s: np.ndarray) -> None:
+        g = self.gains
+        if g.adaptation == "paper":
+            # eq. (28) per agent: 2 gamma [kappa_i |S_i| - sum_j a_ij |S_j|]; unbounded, may go negative
+            self.rho = self.rho + self.h * 2.0 * g.gamma * (self.kappa * np.abs(s) - neighbour_abs_s)
+            return
+        drive = np.maximum(np.abs(s) - self.eps, 0.0) - g.leakage * self.rho
+        self.rho = np.minimum(np.maximum(self.rho + self.h * g.gamma * drive, 0.0), g.rho_max)

@@ -1,0 +1,122 @@
+"""What a run produced, and the files it is written to (``metrics.json``, ``timeseries.npz``).
+
+Both the in-process simulation and the networked monitor fill a :class:`RunRecord`, so their
+outputs have one schema.
+"""
+
+from __future__ import annotations
+
+import json
+from dataclasses import dataclass, field
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+
+from . import metrics
+from .scenario import Scenario
+
+# E(t) has settled once it stays within this fraction of its initial value.
+SETTLING_FRACTION = 0.05
+
+
+@dataclass
+class RunRecord:
+    scenario: Scenario
+    t: list = field(default_factory=list)  # ground-truth sample times, s (sensor rate)
+    states: list = field(default_factory=list)  # (robots, 5) per sample, scenario order (leader last)
+    errors: list = field(default_factory=list)  # (followers, 2) formation error e_i per sample, m
+    t_control: list = field(default_factory=list)  # control tick times, s
+    torques: list = field(default_factory=list)  # (robots, 2) applied wheel torques per tick, N m
+    u: list = field(default_factory=list)  # (followers, 2) head acceleration commanded, m/s^2
+    S: list = field(default_factory=list)  # (followers, 2) sliding variables
+    rho: list = field(default_factory=list)  # (followers, 2) adaptive gains
+    extra: dict[str, Any] = field(default_factory=dict)  # more figures for metrics.json
+
+    @classmethod
+    def empty(cls, scenario: Scenario) -> RunRecord:
+        return cls(scenario)
+
+    def add_ground_truth(self, t: float, states: np.ndarray, errors: np.ndarray) -> None:
+        self.t.append(t)
+        self.states.append(np.array(states, copy=True))
+        self.errors.append(np.array(errors, copy=True))
+
+    def add_control(self, t: float, torques: list[np.ndarray], steps: list) -> None:
+        """One control tick: applied torques of every robot and each follower's FollowerStep."""
+        self.t_control.append(t)
+        self.torques.append(np.array(torques))
+        zero = np.zeros(2)
+        self.u.append(np.array([s.law.u if s.law is not None else zero for s in steps]))
+        self.S.append(np.array([s.law.S if s.law is not None else zero for s in steps]))
+        self.rho.append(np.array([s.law.rho if s.law is not None else zero for s in steps]))
+
+    def finish(self) -> RunRecord:
+        """Turn the lists into arrays (call once, when the run is over)."""
+        n_r, n_f = len(self.scenario.robot_ids), len(self.scenario.followers)
+        shapes = {
+            "states": (n_r, 5),
+            "errors": (n_f, 2),
+            "torques": (n_r, 2),
+            "u": (n_f, 2),
+            "S": (n_f, 2),
+            "rho": (n_f, 2),
+        }
+        for name in ("t", "t_control"):
+            setattr(self, name, np.asarray(getattr(self, name), dtype=float))
+        for name, shape in shapes.items():
+            value = getattr(self, name)
+            setattr(self, name, np.asarray(value, dtype=float).reshape((len(value), *shape)))
+        return self
+
+    @property
+    def E(self) -> np.ndarray:
+        return metrics.total_error(self.errors)
+
+    def metrics(self) -> dict[str, Any]:
+        """The metrics.json content (schema shared by ``simulate`` and ``run``)."""
+        s = self.scenario
+        dt = 1.0 / s.rates.sensor_hz
+        E = self.E
+        follower_rows = slice(0, len(s.followers))
+        band = SETTLING_FRACTION * float(E[0]) if E.size else 0.0
+        u = self.u
+        out: dict[str, Any] = {
+            "controller": s.controller,
+            "scenario": s.name,
+            "seed": s.seed,
+            "duration_s": s.duration_s,
+            "samples": int(E.size),
+            "sample_period_s": dt,
+            "indices": metrics.indices(E, dt),
+            "final_E": float(E[-1]) if E.size else None,
+            "settling_time_s": metrics.settling_time(E, dt, band),
+            "settling_band_m": band,
+            "max_abs_torque_Nm": float(np.abs(self.torques[:, follower_rows]).max()) if len(self.torques) else 0.0,
+            "max_abs_u_mps2": float(np.abs(u).max()) if len(u) else 0.0,
+            "u_total_variation_mps2": metrics.total_variation(u),
+            "max_rho": float(self.rho.max()) if len(self.rho) else 0.0,
+        }
+        out.update(self.extra)
+        return out
+
+    def save(self, out_dir: Path, metrics_override: dict[str, Any] | None = None) -> dict[str, Any]:
+        """Write ``metrics.json`` and ``timeseries.npz`` into ``out_dir``; return the metrics."""
+        out_dir = Path(out_dir)
+        out_dir.mkdir(parents=True, exist_ok=True)
+        m = metrics_override if metrics_override is not None else self.metrics()
+        (out_dir / "metrics.json").write_text(json.dumps(m, indent=2) + "\n")
+        np.savez_compressed(
+            out_dir / "timeseries.npz",
+            time=self.t,
+            states=self.states,
+            errors=self.errors,
+            E=self.E,
+            time_control=self.t_control,
+            torques=self.torques,
+            u=self.u,
+            S=self.S,
+            rho=self.rho,
+            robot_ids=np.array(self.scenario.robot_ids),
+        )
+        return m

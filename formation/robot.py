@@ -1,0 +1,174 @@
+"""Differential-drive robot model of the paper, eqs. (5)-(14), for the head point.
+
+State vector (5 floats): ``x_m, y_m`` (head point, a distance ``d`` ahead of the axle centre),
+``theta_rad`` (heading, counter-clockwise from the world x axis), ``v_mps`` (forward speed of
+the axle centre), ``omega_radps`` (yaw rate). Inputs: wheel torques ``(tau_left, tau_right)`` in
+N m. Disturbance ``Delta = (Dx, Dy, Dtheta)`` enters eq. (6) as a generalised force (N, N, N m).
+
+Reduced dynamics (eq. 8): ``[v', omega'] = Mbar^-1 (Bbar tau - J^T Delta)`` with
+``Mbar = diag(m, I - m d^2)`` and ``Bbar = (1/r) [[1, 1], [R, -R]]`` (``Vbar = 0``).
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass
+
+import numpy as np
+
+from .config import require
+
+STATE_SIZE = 5
+
+
+@dataclass(frozen=True)
+class RobotParams:
+    """Physical parameters of one robot (Section 4 of the paper gives the defaults).
+
+    The paper prints the inertia as "1.7^-4"; it is read as 1.7e-4 kg m^2.
+    """
+
+    head_offset_m: float = 0.04  # d: head point ahead of the wheel axle
+    half_width_m: float = 0.0265  # R: half the distance between the wheels
+    wheel_radius_m: float = 0.02  # r
+    mass_kg: float = 0.032  # m
+    inertia_kgm2: float = 1.7e-4  # I, about the vertical axis
+    # Each component of Delta_i is uniform in +-this bound, drawn per physics step (N, N, N m).
+    disturbance_bound: float = 0.025
+    # Wheel torques are saturated at +-this value by the plant; inf means no limit.
+    max_torque_Nm: float = math.inf
+
+    @property
+    def yaw_inertia(self) -> float:
+        """I - m d^2 (kg m^2): the yaw entry of Mbar; eq. (12) needs it non-zero."""
+        return self.inertia_kgm2 - self.mass_kg * self.head_offset_m**2
+
+    def check(self, where: str) -> None:
+        require(
+            self.head_offset_m != 0.0,
+            where,
+            "head_offset_m",
+            self.head_offset_m,
+            "d = 0 makes the head-point linearisation (eq. 12) singular",
+        )
+        for key in ("half_width_m", "wheel_radius_m", "mass_kg", "inertia_kgm2"):
+            value = getattr(self, key)
+            require(value > 0.0 and math.isfinite(value), where, key, value, "must be positive and finite")
+        require(
+            abs(self.yaw_inertia) > 1e-12 * self.inertia_kgm2,
+            where,
+            "inertia_kgm2",
+            self.inertia_kgm2,
+            f"I = m d^2 = {self.mass_kg * self.head_offset_m**2:g} makes Mbar singular (eq. 8)",
+        )
+        require(
+            self.disturbance_bound >= 0.0 and math.isfinite(self.disturbance_bound),
+            where,
+            "disturbance_bound",
+            self.disturbance_bound,
+            "must be >= 0 and finite",
+        )
+        require(self.max_torque_Nm > 0.0, where, "max_torque_Nm", self.max_torque_Nm, "must be > 0 (inf: no limit)")
+
+
+@dataclass(frozen=True)
+class ParamArrays:
+    """Parameters of several robots stacked as arrays of shape (n,), for batched integration.
+
+    Has the attribute names of :class:`RobotParams`, so the model functions accept either.
+    """
+
+    head_offset_m: np.ndarray
+    half_width_m: np.ndarray
+    wheel_radius_m: np.ndarray
+    mass_kg: np.ndarray
+    yaw_inertia: np.ndarray
+    max_torque_Nm: np.ndarray
+
+    @classmethod
+    def stack(cls, params: list[RobotParams]) -> ParamArrays:
+        return cls(
+            **{
+                name: np.array([getattr(p, name) for p in params], dtype=float)
+                for name in (
+                    "head_offset_m",
+                    "half_width_m",
+                    "wheel_radius_m",
+                    "mass_kg",
+                    "yaw_inertia",
+                    "max_torque_Nm",
+                )
+            }
+        )
+
+
+Params = RobotParams | ParamArrays
+
+
+def head_velocity(state: np.ndarray, d: float | np.ndarray) -> np.ndarray:
+    """Head-point velocity (m/s), eq. (9): H(theta) [v, omega]. ``state`` is (5,) or (n, 5)."""
+    if state.ndim == 1:  # one robot: scalar math is several times faster than numpy on 2 numbers
+        c, s = math.cos(state[2]), math.sin(state[2])
+        v, w = float(state[3]), float(state[4])
+        return np.array([c * v - d * s * w, s * v + d * c * w])
+    c, s = np.cos(state[..., 2]), np.sin(state[..., 2])
+    v, w = state[..., 3], state[..., 4]
+    return np.stack([c * v - d * s * w, s * v + d * c * w], axis=-1)
+
+
+def derivative(state: np.ndarray, tau: np.ndarray, delta: np.ndarray, p: Params) -> np.ndarray:
+    """Time derivative of the state under torques ``tau`` and disturbance ``delta``, eqs. (5), (8).
+
+    Shapes: state (5,) or (n, 5); tau (.., 2) in N m; delta (.., 3) in (N, N, N m).
+    """
+    c, s = np.cos(state[..., 2]), np.sin(state[..., 2])
+    v, w = state[..., 3], state[..., 4]
+    d, r, big_r = p.head_offset_m, p.wheel_radius_m, p.half_width_m
+    dx, dy = delta[..., 0], delta[..., 1]
+    force = (tau[..., 0] + tau[..., 1]) / r - (c * dx + s * dy)
+    moment = big_r * (tau[..., 0] - tau[..., 1]) / r - (d * (c * dy - s * dx) + delta[..., 2])
+    return np.stack([c * v - d * s * w, s * v + d * c * w, w, force / p.mass_kg, moment / p.yaw_inertia], axis=-1)
+
+
+def rk4_step(state: np.ndarray, tau: np.ndarray, delta: np.ndarray, p: Params, h: float) -> np.ndarray:
+    """One classical Runge-Kutta step of ``h`` seconds, torques and disturbance held constant."""
+    k1 = derivative(state, tau, delta, p)
+    k2 = derivative(state + (0.5 * h) * k1, tau, delta, p)
+    k3 = derivative(state + (0.5 * h) * k2, tau, delta, p)
+    k4 = derivative(state + h * k3, tau, delta, p)
+    return state + (h / 6.0) * (k1 + 2.0 * (k2 + k3) + k4)
+
+
+def _sigma(state: np.ndarray, d: float | np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
+    """cos, sin and the velocity-product terms sigma_1, sigma_2 of eq. (11)."""
+    c, s = np.cos(state[..., 2]), np.sin(state[..., 2])
+    v, w = state[..., 3], state[..., 4]
+    return c, s, -v * w * s - d * w * w * c, v * w * c - d * w * w * s
+
+
+def head_acceleration(state: np.ndarray, tau: np.ndarray, delta: np.ndarray, p: Params) -> np.ndarray:
+    """Head-point acceleration (m/s^2) produced by ``tau`` and ``delta``, eq. (10)."""
+    dx = derivative(state, tau, delta, p)
+    c, s, s1, s2 = _sigma(state, p.head_offset_m)
+    d = p.head_offset_m
+    return np.stack([c * dx[..., 3] - d * s * dx[..., 4] + s1, s * dx[..., 3] + d * c * dx[..., 4] + s2], axis=-1)
+
+
+def torques_for_acceleration(state: np.ndarray, u: np.ndarray, p: RobotParams) -> np.ndarray:
+    """Wheel torques (N m) of one robot that give head acceleration ``u`` (m/s^2), eq. (12).
+
+    Closed form of (H Mbar^-1 Bbar)^-1 (u - sigma), disturbance-free: with ``w = u - sigma``,
+    ``a_v = cos w1 + sin w2``, ``a_w = (-sin w1 + cos w2) / d`` and
+    ``tau_l,r = (r/2) [m a_v +- (I - m d^2) a_w / R]``.
+    """
+    c, s = math.cos(state[2]), math.sin(state[2])
+    v, w = float(state[3]), float(state[4])
+    d = p.head_offset_m
+    w1 = u[0] - (-v * w * s - d * w * w * c)
+    w2 = u[1] - (v * w * c - d * w * w * s)
+    a_v = c * w1 + s * w2
+    a_w = (c * w2 - s * w1) / d
+    common = p.mass_kg * a_v
+    diff = p.yaw_inertia * a_w / p.half_width_m
+    half_r = 0.5 * p.wheel_radius_m
+    return np.array([half_r * (common + diff), half_r * (common - diff)])

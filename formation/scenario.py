@@ -1,0 +1,384 @@
+"""Scenario files: one TOML file describes a run.
+
+Layout (every key is documented in ``docs/scenario.md``; ``formation scenario show paper`` prints
+a complete file)::
+
+    name, description, duration_s, seed, controller
+    [rates]          physics_hz, sensor_hz, control_hz, share_hz
+    [robot]          parameters every robot shares (RobotParams)
+    [leader]         id, initial_pose, optional parameter overrides; [leader.reference], [leader.tracking]
+    [[followers]]    id, initial_pose, offset_m, hears, optional parameter overrides
+    [gains.<law>]    gains of each formation law (defaults if absent)
+    [plant]          command_timeout_ms
+
+Unknown keys, missing required keys, wrong types and impossible values are rejected with a
+:class:`~formation.config.ScenarioError` naming the file, the key and the value.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import math
+import tomllib
+from dataclasses import dataclass, field
+from importlib import resources
+from pathlib import Path
+from typing import Any
+
+from .config import ScenarioError, as_table, coerce, fail, from_table, require
+from .controllers import LAWS
+from .graph import Graph
+from .reference import SinusoidReference, TrackingGains
+from .robot import RobotParams
+
+BUILTIN = ("paper", "paper-100hz")
+_PARAM_KEYS = tuple(f.name for f in dataclasses.fields(RobotParams))
+
+
+@dataclass(frozen=True)
+class Rates:
+    """Loop rates (Hz). Physics must be an integer multiple of every other rate."""
+
+    physics_hz: int
+    sensor_hz: int
+    control_hz: int
+    share_hz: int
+
+    def check(self, where: str) -> None:
+        for f in dataclasses.fields(self):
+            v = getattr(self, f.name)
+            require(v > 0, where, f.name, v, "a rate must be a positive integer (Hz)")
+        for key in ("sensor_hz", "control_hz", "share_hz"):
+            v = getattr(self, key)
+            require(
+                self.physics_hz % v == 0,
+                where,
+                key,
+                v,
+                f"must divide physics_hz = {self.physics_hz} (fixed-step physics samples every rate exactly)",
+            )
+        require(
+            self.control_hz % self.share_hz == 0,
+            where,
+            "share_hz",
+            self.share_hz,
+            f"must divide control_hz = {self.control_hz} (a share is made by a control step)",
+        )
+
+    def steps(self, hz: int) -> int:
+        """Physics steps per period of ``hz``."""
+        return self.physics_hz // hz
+
+
+@dataclass(frozen=True)
+class PlantSettings:
+    """The plant's safety behaviour."""
+
+    command_timeout_ms: float = 100.0  # torques are zeroed when no fresh command came for this long
+
+    def check(self, where: str) -> None:
+        require(self.command_timeout_ms > 0, where, "command_timeout_ms", self.command_timeout_ms, "must be > 0")
+
+
+@dataclass(frozen=True)
+class LeaderSpec:
+    id: int
+    initial_pose: tuple[float, float, float]  # x_m, y_m, theta_rad of the head point; at rest
+    params: RobotParams
+    reference: SinusoidReference
+    tracking: TrackingGains
+
+
+@dataclass(frozen=True)
+class FollowerSpec:
+    id: int
+    initial_pose: tuple[float, float, float]  # x_m, y_m, theta_rad of the head point; at rest
+    offset_m: tuple[float, float]  # f_i: desired head position relative to the leader's
+    hears: tuple[int, ...]  # robots whose shared state this follower receives (the leader's id too)
+    params: RobotParams
+
+
+@dataclass(frozen=True)
+class Scenario:
+    """A fully resolved, validated run description."""
+
+    name: str
+    description: str
+    source: str
+    duration_s: float
+    seed: int
+    controller: str
+    rates: Rates
+    robot: RobotParams
+    leader: LeaderSpec
+    followers: tuple[FollowerSpec, ...]
+    gains: dict[str, Any]
+    plant: PlantSettings = field(default_factory=PlantSettings)
+
+    @property
+    def graph(self) -> Graph:
+        return Graph(tuple(f.id for f in self.followers), self.leader.id, tuple(f.hears for f in self.followers))
+
+    @property
+    def robot_ids(self) -> tuple[int, ...]:
+        return (*(f.id for f in self.followers), self.leader.id)
+
+    def follower(self, robot: int) -> FollowerSpec:
+        for f in self.followers:
+            if f.id == robot:
+                return f
+        raise KeyError(f"robot {robot} is not a follower of scenario {self.name!r}")
+
+    def params(self, robot: int) -> RobotParams:
+        return self.leader.params if robot == self.leader.id else self.follower(robot).params
+
+    def initial_pose(self, robot: int) -> tuple[float, float, float]:
+        return self.leader.initial_pose if robot == self.leader.id else self.follower(robot).initial_pose
+
+    @property
+    def control_ticks(self) -> int:
+        """Number of control periods in the run."""
+        return int(round(self.duration_s * self.rates.control_hz))
+
+    def with_overrides(
+        self, controller: str | None = None, duration_s: float | None = None, seed: int | None = None
+    ) -> Scenario:
+        """The same scenario with command-line overrides applied (and checked)."""
+        changes: dict[str, Any] = {}
+        if controller is not None:
+            if controller not in LAWS:
+                raise ScenarioError(f"--controller {controller!r}: unknown law (known: {', '.join(LAWS)})")
+            changes["controller"] = controller
+        if duration_s is not None:
+            _check_duration(duration_s, self.rates, "--duration")
+            changes["duration_s"] = float(duration_s)
+        if seed is not None:
+            require(seed >= 0, "--seed", "", seed, "must be >= 0")
+            changes["seed"] = seed
+        return dataclasses.replace(self, **changes)
+
+    def to_toml(self) -> str:
+        """The resolved scenario as a complete TOML file (every key, defaults included)."""
+        return dump_toml(self)
+
+
+def _check_duration(duration: float, rates: Rates, where: str) -> None:
+    require(
+        isinstance(duration, (int, float)) and math.isfinite(duration) and duration > 0,
+        where,
+        "",
+        duration,
+        "the duration must be a positive number of seconds",
+    )
+    ticks = duration * rates.control_hz
+    require(
+        abs(ticks - round(ticks)) < 1e-6,
+        where,
+        "",
+        duration,
+        f"must be a whole number of control periods (1/{rates.control_hz} s)",
+    )
+
+
+def _robot_params(table: dict, defaults: RobotParams, where: str) -> RobotParams:
+    overrides = {k: table[k] for k in _PARAM_KEYS if k in table}
+    return from_table(RobotParams, {**as_table(defaults), **overrides}, where)
+
+
+def _pose(value: Any, where: str, key: str) -> tuple[float, float, float]:
+    pose = coerce(tuple[float, float, float], value, where, key)
+    for v in pose:
+        require(math.isfinite(v), where, key, value, "must be finite")
+    return pose
+
+
+def _check_keys(table: Any, known: tuple[str, ...], where: str) -> dict:
+    if not isinstance(table, dict):
+        fail(where, "", table, "expected a table")
+    for k in table:
+        if k not in known:
+            fail(where, k, table[k], f"unknown key (known keys: {', '.join(sorted(known))})")
+    return table
+
+
+def _required(table: dict, key: str, where: str) -> Any:
+    if key not in table:
+        raise ScenarioError(f"{where}: missing required key '{key}'")
+    return table[key]
+
+
+def parse(data: dict, source: str) -> Scenario:
+    """Validate a parsed TOML document; ``source`` (the file name) prefixes every message."""
+    top = (
+        "name",
+        "description",
+        "duration_s",
+        "seed",
+        "controller",
+        "rates",
+        "robot",
+        "leader",
+        "followers",
+        "gains",
+        "plant",
+    )
+    _check_keys(data, top, source)
+    name = coerce(str, _required(data, "name", source), source, "name")
+    description = coerce(str, data.get("description", ""), source, "description")
+    rates = from_table(Rates, _required(data, "rates", source), f"{source}: rates")
+    duration = coerce(float, _required(data, "duration_s", source), source, "duration_s")
+    _check_duration(duration, rates, f"{source}: duration_s")
+    seed = coerce(int, _required(data, "seed", source), source, "seed")
+    require(seed >= 0, source, "seed", seed, "must be >= 0")
+    controller = coerce(str, data.get("controller", "adfoftsmc"), source, "controller")
+    require(controller in LAWS, source, "controller", controller, f"unknown law (known: {', '.join(LAWS)})")
+
+    robot = from_table(RobotParams, _required(data, "robot", source), f"{source}: robot")
+
+    where = f"{source}: leader"
+    lt = _check_keys(
+        _required(data, "leader", source), ("id", "initial_pose", "reference", "tracking", *_PARAM_KEYS), where
+    )
+    leader = LeaderSpec(
+        id=coerce(int, _required(lt, "id", where), where, "id"),
+        initial_pose=_pose(_required(lt, "initial_pose", where), where, "initial_pose"),
+        params=_robot_params(lt, robot, where),
+        reference=from_table(SinusoidReference, lt.get("reference", {}), f"{where}.reference"),
+        tracking=from_table(TrackingGains, lt.get("tracking", {}), f"{where}.tracking"),
+    )
+
+    ftables = _required(data, "followers", source)
+    if not isinstance(ftables, list) or not ftables:
+        fail(source, "followers", ftables, "expected at least one [[followers]] table")
+    followers = []
+    seen = {leader.id: "leader"}
+    for k, ft in enumerate(ftables):
+        where = f"{source}: followers[{k}]"
+        _check_keys(ft, ("id", "initial_pose", "offset_m", "hears", *_PARAM_KEYS), where)
+        fid = coerce(int, _required(ft, "id", where), where, "id")
+        if fid in seen:
+            fail(where, "id", fid, f"duplicate robot id (already used by the {seen[fid]})")
+        seen[fid] = f"follower in followers[{k}]"
+        offset = coerce(tuple[float, float], _required(ft, "offset_m", where), where, "offset_m")
+        hears = coerce(tuple[int, ...], _required(ft, "hears", where), where, "hears")
+        require(len(hears) > 0, where, "hears", list(hears), "a follower must hear from at least one robot")
+        require(len(set(hears)) == len(hears), where, "hears", list(hears), "lists a robot twice")
+        followers.append(
+            FollowerSpec(
+                fid,
+                _pose(_required(ft, "initial_pose", where), where, "initial_pose"),
+                offset,
+                hears,
+                _robot_params(ft, robot, where),
+            )
+        )
+    # unknown senders and self-loops are named here; reachability too
+    for k, f in enumerate(followers):
+        for j in f.hears:
+            if j not in seen:
+                fail(f"{source}: followers[{k}]", "hears", list(f.hears), f"robot {j} is not in the scenario")
+            if j == f.id:
+                fail(f"{source}: followers[{k}]", "hears", list(f.hears), f"robot {j} cannot hear from itself")
+    Graph.from_edges(
+        [f.id for f in followers],
+        leader.id,
+        [(j, f.id) for f in followers for j in f.hears],
+        where=f"{source}: followers",
+    )
+
+    gt = _check_keys(data.get("gains", {}), tuple(LAWS), f"{source}: gains")
+    gains = {law: from_table(cls, gt.get(law, {}), f"{source}: gains.{law}") for law, (cls, _) in LAWS.items()}
+    plant = from_table(PlantSettings, data.get("plant", {}), f"{source}: plant")
+    return Scenario(
+        name, description, source, duration, seed, controller, rates, robot, leader, tuple(followers), gains, plant
+    )
+
+
+def load(name_or_path: str | Path) -> Scenario:
+    """A built-in scenario by name (``paper``, ``paper-100hz``) or a TOML file by path."""
+    text, source = read_text(name_or_path)
+    try:
+        data = tomllib.loads(text)
+    except tomllib.TOMLDecodeError as exc:
+        raise ScenarioError(f"{source}: not valid TOML: {exc}") from None
+    return parse(data, source)
+
+
+def read_text(name_or_path: str | Path) -> tuple[str, str]:
+    """(text, source label) of a built-in scenario or a file."""
+    if str(name_or_path) in BUILTIN:
+        res = resources.files("formation.scenarios").joinpath(f"{name_or_path}.toml")
+        return res.read_text(encoding="utf-8"), f"{name_or_path}.toml"
+    path = Path(name_or_path)
+    if not path.exists():
+        raise ScenarioError(f"{path}: no such scenario file (built-in scenarios: {', '.join(BUILTIN)})")
+    return path.read_text(encoding="utf-8"), str(path)
+
+
+# ---------------------------------------------------------------- writing
+
+
+def _toml_value(v: Any) -> str:
+    if isinstance(v, bool):
+        return "true" if v else "false"
+    if isinstance(v, int):
+        return str(v)
+    if isinstance(v, float):
+        if math.isinf(v):
+            return "inf" if v > 0 else "-inf"
+        return repr(v)
+    if isinstance(v, str):
+        return '"' + v.replace("\\", "\\\\").replace('"', '\\"') + '"'
+    if isinstance(v, (list, tuple)):
+        return "[" + ", ".join(_toml_value(x) for x in v) + "]"
+    raise TypeError(f"cannot write {v!r} as TOML")
+
+
+def _toml_table(header: str, table: dict[str, Any]) -> list[str]:
+    lines = [f"[{header}]"] if header else []
+    lines += [f"{k} = {_toml_value(v)}" for k, v in table.items()]
+    return lines
+
+
+def dump_toml(s: Scenario) -> str:
+    """Write a scenario as TOML that :func:`parse` reads back to an equal scenario."""
+    out = [f"# formation-hil scenario (resolved from {s.source})", ""]
+    out += _toml_table(
+        "",
+        {
+            "name": s.name,
+            "description": s.description,
+            "duration_s": s.duration_s,
+            "seed": s.seed,
+            "controller": s.controller,
+        },
+    )
+    out += [""] + _toml_table("rates", as_table(s.rates))
+    out += [""] + _toml_table("plant", as_table(s.plant))
+    out += ["", "# parameters every robot shares; a [leader] or [[followers]] table may override any of them"]
+    out += _toml_table("robot", as_table(s.robot))
+
+    def overrides(p: RobotParams) -> dict[str, Any]:
+        base = as_table(s.robot)
+        return {k: v for k, v in as_table(p).items() if base[k] != v}
+
+    out += [""] + _toml_table(
+        "leader", {"id": s.leader.id, "initial_pose": s.leader.initial_pose, **overrides(s.leader.params)}
+    )
+    out += _toml_table("leader.reference", as_table(s.leader.reference))
+    out += _toml_table("leader.tracking", as_table(s.leader.tracking))
+    for f in s.followers:
+        out += ["", "[[followers]]"]
+        out += _toml_table(
+            "",
+            {
+                "id": f.id,
+                "initial_pose": f.initial_pose,
+                "offset_m": f.offset_m,
+                "hears": f.hears,
+                **overrides(f.params),
+            },
+        )
+    for law, gains in s.gains.items():
+        out += [""] + _toml_table(f"gains.{law}", as_table(gains))
+    return "\n".join(out) + "\n"

@@ -1,0 +1,157 @@
+"""``formation``: the one command-line entry point. Each subcommand lives in its own module."""
+
+from __future__ import annotations
+
+import argparse
+import sys
+from collections.abc import Callable, Sequence
+
+from formation.config import ScenarioError
+
+DESCRIPTION = """\
+Distributed formation control of wheeled robots (ADFOFTSMC and two baselines), run in one
+process or as separate processes talking over Zenoh.
+
+Start here:
+  formation scenario show paper        print the paper's scenario as a file to copy and edit
+  formation simulate --out runs/sim    the whole team in one process (reference simulation)
+  formation reproduce --out runs/t1    the paper's Table 1, with figures
+  formation bench core                 speed of the reference simulation
+"""
+
+
+def add_scenario_options(p: argparse.ArgumentParser, default: str) -> None:
+    p.add_argument(
+        "--scenario",
+        default=default,
+        metavar="NAME|FILE",
+        help=f"built-in scenario name (paper, paper-100hz) or a TOML file (default: {default})",
+    )
+    p.add_argument(
+        "--controller",
+        default=None,
+        choices=["adfoftsmc", "adfoftsmc-paper", "dsmc", "soca"],
+        help="formation law (default: the scenario's)",
+    )
+    p.add_argument("--duration", type=float, default=None, metavar="S", help="run length in seconds")
+    p.add_argument("--seed", type=int, default=None, metavar="N", help="seed of the disturbances")
+
+
+def load_scenario(args: argparse.Namespace):
+    from formation import scenario
+
+    s = scenario.load(args.scenario)
+    return s.with_overrides(
+        controller=getattr(args, "controller", None),
+        duration_s=getattr(args, "duration", None),
+        seed=getattr(args, "seed", None),
+    )
+
+
+def _cmd_scenario(args: argparse.Namespace) -> int:
+    from formation import scenario
+
+    if args.action == "list":
+        for name in scenario.BUILTIN:
+            print(f"{name:14s} {scenario.load(name).description}")
+        return 0
+    if args.target is None:
+        raise ScenarioError(f"formation scenario {args.action}: give a scenario name or file")
+    s = scenario.load(args.target)
+    if args.action == "show":
+        sys.stdout.write(s.to_toml())
+    else:
+        print(
+            f"{s.source}: ok ({len(s.followers)} followers, leader {s.leader.id}, controller {s.controller}, "
+            f"{s.duration_s:g} s, control at {s.rates.control_hz} Hz)"
+        )
+    return 0
+
+
+def _cmd_simulate(args: argparse.Namespace) -> int:
+    from formation.simulation import simulate
+    from tools.progress import Progress
+
+    s = load_scenario(args)
+    record = simulate(s, Progress(f"simulate {s.name} {s.controller}"))
+    m = record.save(args.out)
+    idx = m["indices"]["paper"]
+    print(
+        f"{s.controller}: RMSE {idx['RMSE']:.4f}  ISE {idx['ISE']:.1f}  IAE {idx['IAE']:.1f}  "
+        f"final E {m['final_E']:.4f} m  -> {args.out}/metrics.json"
+    )
+    return 0
+
+
+def _cmd_reproduce(args: argparse.Namespace) -> int:
+    from tools.reproduce import reproduce
+
+    return reproduce(args.out, duration_s=args.duration, seed=args.seed, scenario_name=args.scenario)
+
+
+def _cmd_bench(args: argparse.Namespace) -> int:
+    from tools import bench
+
+    return bench.main(args)
+
+
+def build_parser() -> argparse.ArgumentParser:
+    from pathlib import Path
+
+    parser = argparse.ArgumentParser(
+        prog="formation", description=DESCRIPTION, formatter_class=argparse.RawDescriptionHelpFormatter
+    )
+    sub = parser.add_subparsers(dest="command", required=True, metavar="COMMAND")
+    commands: dict[str, Callable[[argparse.Namespace], int]] = {}
+
+    p = sub.add_parser("scenario", help="list, show or check scenario files")
+    p.add_argument("action", choices=["show", "check", "list"])
+    p.add_argument("target", nargs="?", metavar="NAME|FILE")
+    commands["scenario"] = _cmd_scenario
+
+    p = sub.add_parser(
+        "simulate",
+        help="run the whole team in one process (the reference simulation)",
+        description="Run the team in-process with the networked system's information pattern "
+        "and write DIR/metrics.json and DIR/timeseries.npz.",
+    )
+    add_scenario_options(p, "paper")
+    p.add_argument("--out", type=Path, required=True, metavar="DIR", help="output directory")
+    commands["simulate"] = _cmd_simulate
+
+    p = sub.add_parser(
+        "reproduce",
+        help="reproduce the paper's Table 1 (and figures)",
+        description="Run SOCA, DSMC, ADFOFTSMC and the paper-literal variant on the paper's "
+        "scenario; write DIR/table1.md, DIR/table1.json and PNG figures.",
+    )
+    p.add_argument("--out", type=Path, required=True, metavar="DIR")
+    p.add_argument("--scenario", default="paper", metavar="NAME|FILE")
+    p.add_argument("--duration", type=float, default=None, metavar="S")
+    p.add_argument("--seed", type=int, default=None, metavar="N")
+    commands["reproduce"] = _cmd_reproduce
+
+    p = sub.add_parser("bench", help="print speed figures (core: the in-process simulation)")
+    p.add_argument("what", choices=["core"])
+    p.add_argument("--duration", type=float, default=None, metavar="S")
+    commands["bench"] = _cmd_bench
+
+    parser.set_defaults(_commands=commands)
+    return parser
+
+
+def main(argv: Sequence[str] | None = None) -> int:
+    parser = build_parser()
+    args = parser.parse_args(argv)
+    try:
+        return args._commands[args.command](args)
+    except ScenarioError as exc:
+        print(f"formation {args.command}: {exc}", file=sys.stderr)
+        return 2
+    except KeyboardInterrupt:
+        print(f"formation {args.command}: interrupted", file=sys.stderr)
+        return 130
+
+
+if __name__ == "__main__":
+    sys.exit(main())

@@ -1,0 +1,106 @@
+"""Static PNG figures in the style of the paper's Figs. 4-12 (needs the ``plots`` extra: matplotlib)."""
+
+from __future__ import annotations
+
+from pathlib import Path
+
+import matplotlib
+
+matplotlib.use("Agg")  # headless: never try to open a window
+import matplotlib.pyplot as plt  # noqa: E402
+import numpy as np  # noqa: E402
+
+from formation.results import RunRecord  # noqa: E402
+
+
+def formation_snapshots(record: RunRecord, path: Path, moments: int = 6) -> Path:
+    """Fig. 4/7/10: robots and the desired shape at several moments, the leader's path in black."""
+    s = record.scenario
+    xy = record.states[:, :, :2]
+    fig, ax = plt.subplots(figsize=(9, 4))
+    ax.plot(xy[:, -1, 0], xy[:, -1, 1], "k-", lw=1.2, label="leader path")
+    colours = plt.cm.tab10(np.arange(len(s.followers)))
+    for k, f in enumerate(s.followers):
+        ax.plot(xy[:, k, 0], xy[:, k, 1], "-", color=colours[k], lw=0.6, alpha=0.6, label=f"robot {f.id}")
+    offsets = np.array([f.offset_m for f in s.followers])
+    for idx in np.linspace(0, len(record.t) - 1, moments).astype(int):
+        pts = xy[idx]
+        ax.scatter(pts[:-1, 0], pts[:-1, 1], c=colours, s=18, zorder=3)
+        ax.scatter(pts[-1, 0], pts[-1, 1], c="k", marker="^", s=30, zorder=3)
+        desired = pts[-1] + offsets
+        ring = np.vstack([pts[-1], desired, pts[-1]])
+        ax.plot(ring[:, 0], ring[:, 1], ":", color="grey", lw=0.8)
+        ax.annotate(
+            f"{record.t[idx]:.1f} s", pts[-1], textcoords="offset points", xytext=(0, 8), fontsize=7, ha="center"
+        )
+    ax.set_xlabel("x (m)")
+    ax.set_ylabel("y (m)")
+    ax.set_aspect("equal", adjustable="datalim")
+    ax.set_title(f"{s.controller}: formation at several moments (dotted: desired shape)")
+    ax.legend(fontsize=7, ncol=4, loc="upper left")
+    fig.tight_layout()
+    fig.savefig(path, dpi=120)
+    plt.close(fig)
+    return path
+
+
+def tracking_errors(record: RunRecord, path: Path) -> Path:
+    """Fig. 5/8/11: e_x and e_y of every follower."""
+    s = record.scenario
+    fig, axes = plt.subplots(2, 1, figsize=(8, 5), sharex=True)
+    for k, f in enumerate(s.followers):
+        for a, ax in enumerate(axes):
+            ax.plot(record.t, record.errors[:, k, a], lw=0.8, label=f"robot {f.id}")
+    axes[0].set_ylabel("e_x (m)")
+    axes[1].set_ylabel("e_y (m)")
+    axes[1].set_xlabel("t (s)")
+    axes[0].legend(fontsize=7, ncol=5)
+    axes[0].set_title(f"{s.controller}: formation tracking errors")
+    fig.tight_layout()
+    fig.savefig(path, dpi=120)
+    plt.close(fig)
+    return path
+
+
+def torques(record: RunRecord, path: Path) -> Path:
+    """Fig. 6/9/12: left and right wheel torques of every follower."""
+    s = record.scenario
+    fig, axes = plt.subplots(2, 1, figsize=(8, 5), sharex=True)
+    for k, f in enumerate(s.followers):
+        for a, ax in enumerate(axes):
+            ax.plot(record.t_control, record.torques[:, k, a], lw=0.6, label=f"robot {f.id}")
+    axes[0].set_ylabel("tau_left (N m)")
+    axes[1].set_ylabel("tau_right (N m)")
+    axes[1].set_xlabel("t (s)")
+    axes[0].legend(fontsize=7, ncol=5)
+    axes[0].set_title(f"{s.controller}: wheel torques")
+    fig.tight_layout()
+    fig.savefig(path, dpi=120)
+    plt.close(fig)
+    return path
+
+
+def compare_E(records: dict[str, RunRecord], path: Path) -> Path:
+    """E(t) of every law on one axis (log scale)."""
+    fig, ax = plt.subplots(figsize=(8, 4))
+    for name, r in records.items():
+        ax.semilogy(r.t, np.maximum(r.E, 1e-6), lw=0.9, label=name)
+    ax.set_xlabel("t (s)")
+    ax.set_ylabel("E(t) (m)")
+    ax.set_title("Total formation error E(t), eq. (37)")
+    ax.legend()
+    fig.tight_layout()
+    fig.savefig(path, dpi=120)
+    plt.close(fig)
+    return path
+
+
+def paper_figures(records: dict[str, RunRecord], out: Path) -> list[Path]:
+    out = Path(out)
+    paths = []
+    for name, r in records.items():
+        paths.append(formation_snapshots(r, out / f"{name}_formation.png"))
+        paths.append(tracking_errors(r, out / f"{name}_errors.png"))
+        paths.append(torques(r, out / f"{name}_torques.png"))
+    paths.append(compare_E(records, out / "E_comparison.png"))
+    return paths
