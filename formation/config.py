@@ -107,6 +107,11 @@ def from_table(cls: type[T], table: Any, where: str, **fixed: Any) -> T:
             kwargs[name] = from_table(tp, table[name], f"{where}.{name}")
         else:
             kwargs[name] = coerce(tp, table[name], where, name)
+    # Infinity is a value only where a field says it means something ("no limit", "full memory").
+    allowed_inf = getattr(cls, "INFINITE_OK", ())
+    for name, value in kwargs.items():
+        if isinstance(value, float) and math.isinf(value) and name not in allowed_inf and name not in fixed:
+            fail(where, name, value, "must be finite")
     obj = cls(**kwargs)
     check = getattr(obj, "check", None)
     if check is not None:

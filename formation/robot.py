@@ -13,6 +13,7 @@ from __future__ import annotations
 
 import math
 from dataclasses import dataclass
+from typing import ClassVar
 
 import numpy as np
 
@@ -38,6 +39,8 @@ class RobotParams:
     # Wheel torques are saturated at +-this value by the plant; inf means no limit.
     max_torque_Nm: float = math.inf
 
+    INFINITE_OK: ClassVar[tuple[str, ...]] = ("max_torque_Nm",)
+
     @property
     def yaw_inertia(self) -> float:
         """I - m d^2 (kg m^2): the yaw entry of Mbar; eq. (12) needs it non-zero."""
@@ -45,7 +48,7 @@ class RobotParams:
 
     def check(self, where: str) -> None:
         require(
-            self.head_offset_m != 0.0,
+            self.head_offset_m != 0.0 and math.isfinite(self.head_offset_m),
             where,
             "head_offset_m",
             self.head_offset_m,

@@ -13,12 +13,11 @@ from __future__ import annotations
 from collections.abc import Callable
 from dataclasses import dataclass
 
-import numpy as np
-
 from .formation_error import FormationGeometry
 from .messages import SharedState
 from .results import RunRecord
 from .scenario import Scenario
+from .schedule import Schedule
 from .team import FollowerCore, LeaderCore, PlantCore
 
 Progress = Callable[[float, float], None]  # (simulated seconds done, total)
@@ -41,7 +40,6 @@ class _Mailbox:
 
 def simulate(scenario: Scenario, progress: Progress | None = None) -> RunRecord:
     """Run ``scenario`` (its controller, duration and seed) in-process; return the full record."""
-    rates = scenario.rates
     plant = PlantCore(scenario)
     leader = LeaderCore(scenario)
     followers = [FollowerCore(scenario, f.id) for f in scenario.followers]
@@ -49,10 +47,8 @@ def simulate(scenario: Scenario, progress: Progress | None = None) -> RunRecord:
     record = RunRecord.empty(scenario)
     mailbox = _Mailbox({}, {})
 
-    sensor_steps = rates.steps(rates.sensor_hz)
-    control_steps = rates.steps(rates.control_hz)
-    share_every = rates.control_hz // rates.share_hz
-    total = scenario.control_ticks * control_steps
+    sched = Schedule.of(scenario)
+    sensor_steps, control_steps, total = sched.sensor_steps, sched.control_steps, sched.total_steps
     latest = {r: plant.sample(r) for r in scenario.robot_ids}
     next_sensor = next_control = 0
     tick = 0
@@ -73,7 +69,7 @@ def simulate(scenario: Scenario, progress: Progress | None = None) -> RunRecord:
                 torques[f.robot] = plant.set_torques(f.robot, out.command.tau)
                 shares.append(out.share)
                 steps.append(out)
-            if tick % share_every == 0:
+            if sched.shares_at(tick):
                 for s in shares:
                     mailbox.publish(s)
             record.add_control(plant.t_s, [torques[r] for r in scenario.robot_ids], steps)
@@ -85,11 +81,3 @@ def simulate(scenario: Scenario, progress: Progress | None = None) -> RunRecord:
     if progress is not None:
         progress(scenario.duration_s, scenario.duration_s)
     return record.finish()
-
-
-def run_and_summarise(scenario: Scenario, progress: Progress | None = None) -> tuple[RunRecord, dict]:
-    record = simulate(scenario, progress)
-    return record, record.metrics()
-
-
-__all__ = ["simulate", "run_and_summarise", "np"]

@@ -24,6 +24,7 @@ from .reference import leader_acceleration
 from .robot import ParamArrays, head_velocity, rk4_step, torques_for_acceleration
 from .scenario import Scenario
 
+VELOCITY_LOOP_GAIN = 50.0  # rad/s: bandwidth of the emulated motor controller for velocity commands
 _DISTURBANCE_BLOCK = 1024  # physics steps of disturbance drawn at once (per robot)
 _ZERO2 = np.zeros(2)
 
@@ -52,6 +53,7 @@ class PlantCore:
         self._block_pos = 0
         self.step = 0
         self._row = {r: k for k, r in enumerate(self.robots)}
+        self._velocity_targets: dict[int, tuple[float, float]] = {}  # row -> (v_mps, omega_radps)
 
     def _refill(self) -> None:
         block = np.empty((_DISTURBANCE_BLOCK, len(self.robots), 3))
@@ -62,6 +64,7 @@ class PlantCore:
     def set_torques(self, robot: int, tau: np.ndarray) -> np.ndarray:
         """Hold ``tau`` (N m) on ``robot`` from now on, saturated at its limit; returns what is applied."""
         k = self._row[robot]
+        self._velocity_targets.pop(k, None)
         limit = self.params.max_torque_Nm[k]
         applied = np.array(tau, dtype=float)
         if limit < np.inf:
@@ -69,9 +72,29 @@ class PlantCore:
         self.tau[k] = applied
         return applied
 
+    def set_velocity(self, robot: int, v_mps: float, omega_radps: float) -> None:
+        """Track body velocities from now on, as a real robot's motor controller would.
+
+        An inner proportional loop at the physics rate (bandwidth ``VELOCITY_LOOP_GAIN`` rad/s)
+        turns the velocity error into wheel torques through Mbar and Bbar (eq. 8).
+        """
+        self._velocity_targets[self._row[robot]] = (float(v_mps), float(omega_radps))
+
+    def _velocity_torques(self) -> None:
+        p = self.params
+        for k, (v_d, w_d) in self._velocity_targets.items():
+            a_v = VELOCITY_LOOP_GAIN * (v_d - self.states[k, 3])
+            a_w = VELOCITY_LOOP_GAIN * (w_d - self.states[k, 4])
+            total = p.wheel_radius_m[k] * p.mass_kg[k] * a_v
+            diff = p.wheel_radius_m[k] * p.yaw_inertia[k] * a_w / p.half_width_m[k]
+            limit = p.max_torque_Nm[k]
+            self.tau[k] = np.minimum(np.maximum([0.5 * (total + diff), 0.5 * (total - diff)], -limit), limit)
+
     def advance(self, n_steps: int) -> None:
         """Integrate ``n_steps`` physics steps with the held torques."""
         for _ in range(n_steps):
+            if self._velocity_targets:
+                self._velocity_torques()
             if self._block_pos == self._block.shape[0]:
                 self._refill()
             delta = self._block[self._block_pos]

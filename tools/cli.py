@@ -16,6 +16,7 @@ Start here:
   formation scenario show paper        print the paper's scenario as a file to copy and edit
   formation simulate --out runs/sim    the whole team in one process (reference simulation)
   formation reproduce --out runs/t1    the paper's Table 1, with figures
+  formation run --out runs/team        the team as processes over Zenoh (plant, leader, agents, monitor)
   formation bench core                 speed of the reference simulation
 """
 
@@ -89,6 +90,29 @@ def _cmd_reproduce(args: argparse.Namespace) -> int:
     return reproduce(args.out, duration_s=args.duration, seed=args.seed, scenario_name=args.scenario)
 
 
+def _cmd_run(args: argparse.Namespace) -> int:
+    from tools.launcher import Launcher, default_out
+
+    s = load_scenario(args)  # a bad scenario is rejected before any process starts
+    out = args.out or default_out(s)
+    return Launcher(s, out, args.clock, namespace=args.namespace).run()
+
+
+def _process_command(module: str) -> Callable[[argparse.Namespace], int]:
+    def run(args: argparse.Namespace) -> int:
+        import importlib
+
+        from formation.process import LockstepTimeout
+
+        try:
+            return importlib.import_module(module).main(args)
+        except LockstepTimeout as exc:
+            print(f"formation {args.command}: {exc}", file=sys.stderr)
+            return 3
+
+    return run
+
+
 def _cmd_bench(args: argparse.Namespace) -> int:
     from tools import bench
 
@@ -130,6 +154,51 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--duration", type=float, default=None, metavar="S")
     p.add_argument("--seed", type=int, default=None, metavar="N")
     commands["reproduce"] = _cmd_reproduce
+
+    p = sub.add_parser(
+        "run",
+        help="run the team as separate processes over Zenoh (the main job)",
+        description="Start the plant emulator, the leader, one agent per follower and the monitor "
+        "as processes talking over Zenoh on 127.0.0.1; run the scenario; write "
+        "DIR/metrics.json, DIR/timeseries.npz, DIR/ground_truth.npz, DIR/scenario.toml "
+        "and DIR/logs/.",
+    )
+    add_scenario_options(p, "paper-100hz")
+    p.add_argument(
+        "--clock",
+        choices=["wall", "lockstep"],
+        default="wall",
+        help="wall: real time, as on robots (default); lockstep: deterministic, as fast as the CPU allows",
+    )
+    p.add_argument(
+        "--out",
+        type=Path,
+        default=None,
+        metavar="DIR",
+        help="output directory (default: runs/<time>-<scenario>-<controller>/)",
+    )
+    p.add_argument("--namespace", default=None, help="Zenoh key namespace (default: a fresh random one)")
+    commands["run"] = _cmd_run
+
+    from formation.process import add_process_options
+
+    for name, module, helptext in (
+        ("plant", "plant.emulator", "the robot emulator process (one implementation of the wire contract)"),
+        ("agent", "agents.agent", "one follower's controller process"),
+        ("leader", "leader.leader", "the leader's process"),
+        ("monitor", "tools.monitor", "the monitor process (listens to everything, commands nothing)"),
+    ):
+        import importlib
+
+        p = sub.add_parser(
+            name,
+            help=helptext,
+            description=helptext.capitalize() + ". Normally started by "
+            "'formation run'; runnable by hand, e.g. on another host.",
+        )
+        add_process_options(p)
+        importlib.import_module(module).add_arguments(p)
+        commands[name] = _process_command(module)
 
     p = sub.add_parser("bench", help="print speed figures (core: the in-process simulation)")
     p.add_argument("what", choices=["core"])

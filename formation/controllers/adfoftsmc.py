@@ -21,6 +21,7 @@ from __future__ import annotations
 
 import math
 from dataclasses import dataclass
+from typing import ClassVar
 
 import numpy as np
 
@@ -41,6 +42,8 @@ class SurfaceGains:
     gamma: float = 10.0  # adaptation rate
     terminal_patch: float = 1e-3  # |e| (m) below which sig^b is replaced by its C1 patch
     memory_s: float = math.inf  # fractional memory window; inf keeps every sample
+
+    INFINITE_OK: ClassVar[tuple[str, ...]] = ("memory_s",)
 
     @property
     def power(self) -> float:

@@ -1,0 +1,42 @@
+"""``formation agent --robot ID``: one follower's on-board controller as its own process."""
+
+from __future__ import annotations
+
+import argparse
+
+from agents.control_loop import ControlLoop, StepResult
+from formation.process import ProcessShell, role_file, setup_logging
+from formation.team import FollowerCore
+
+
+def add_arguments(p: argparse.ArgumentParser) -> None:
+    p.add_argument("--robot", type=int, required=True, metavar="ID", help="the follower this agent controls")
+
+
+def main(args: argparse.Namespace) -> int:
+    role = f"agent/{args.robot}"
+    setup_logging(role)
+    shell = ProcessShell(role, args)
+    loop = None
+    try:
+        if args.robot not in [f.id for f in shell.scenario.followers]:
+            raise SystemExit(
+                f"robot {args.robot} is not a follower of {shell.scenario.source} "
+                f"(followers: {', '.join(str(f.id) for f in shell.scenario.followers)})"
+            )
+        core = FollowerCore(shell.scenario, args.robot)
+
+        def compute(sample, inputs):
+            out = core.step(sample, inputs)
+            law = out.law
+            u = law.u if law is not None else out.share.u
+            return StepResult(out.command, out.share, u, law.rho if law is not None else out.share.S, out.ages_s)
+
+        loop = ControlLoop(shell, args.robot, core.hears, compute)
+        return loop.run()
+    finally:
+        if loop is not None:
+            diag = loop.diagnostics()
+            diag["waiting_ticks"] = core.waiting_steps
+            shell.write_json(f"diag/{role_file(role)}.json", diag)
+        shell.close()

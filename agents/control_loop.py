@@ -1,0 +1,226 @@
+"""The control-loop shell shared by ``formation agent`` and ``formation leader``.
+
+A robot's on-board computer: it reads its own robot's sensor messages and the shared states of
+the robots it hears from, runs a core object once per control period, publishes the wheel command
+for its robot and (at ``share_hz``) its own shared state.
+
+- wall clock: a control step runs when the robot's sensor sample for a control instant arrives
+  (as a real robot's loop runs on fresh odometry), with whatever neighbour data has arrived; if
+  the sensor rate is not a multiple of the control rate, a timer runs it on the latest sample.
+- lockstep: a control step runs on the plant's ``clock`` message for the tick, once the sensor
+  sample and every neighbour's share that the tick uses have arrived (the share made at the
+  latest share tick before this one), so the run repeats the in-process simulation exactly.
+"""
+
+from __future__ import annotations
+
+import logging
+import time
+from collections import deque
+from collections.abc import Callable
+from dataclasses import dataclass, field
+from typing import Any
+
+import numpy as np
+
+from formation import wire
+from formation.messages import SensorSample, SharedState, WheelCommand
+from formation.process import LockstepTimeout, ProcessShell
+from formation.schedule import Schedule
+
+log = logging.getLogger("formation.control")
+
+DIAG_PERIOD_S = 1.0
+_HISTORY = 16  # shares kept per sender: lockstep picks an older one when a neighbour runs ahead
+
+
+@dataclass
+class StepResult:
+    command: WheelCommand
+    share: SharedState
+    u: np.ndarray  # head acceleration commanded, m/s^2
+    rho: np.ndarray
+    ages_s: dict[int, float] = field(default_factory=dict)
+
+
+Compute = Callable[[SensorSample, dict[int, SharedState]], StepResult]
+
+
+class ControlLoop:
+    """Runs ``compute`` for robot ``robot`` (hearing from ``hears``) inside ``shell``."""
+
+    def __init__(self, shell: ProcessShell, robot: int, hears: tuple[int, ...], compute: Compute):
+        self.shell = shell
+        self.robot = robot
+        self.hears = hears
+        self.compute = compute
+        self.sched = Schedule.of(shell.scenario)
+        bus = shell.bus
+        self.send_cmd = bus.publisher(bus.keys.cmd(robot))
+        self.send_share = bus.publisher(bus.keys.share(robot))
+        self.send_diag = bus.publisher(bus.keys.diag(shell.role), realtime=False)
+        bus.subscribe(bus.keys.sensor(robot), "sensor", shell.inbox.handler("sensor"))
+        for j in hears:
+            bus.subscribe(bus.keys.share(j), "share", shell.inbox.handler(f"share:{j}"))
+        if shell.clock == "lockstep":
+            bus.subscribe(bus.keys.clock, "clock", shell.inbox.handler("clock"))
+        self.samples: dict[int, SensorSample] = {}
+        self.shares: dict[int, deque[SharedState]] = {j: deque(maxlen=_HISTORY) for j in hears}
+        self.clock_steps: deque[int] = deque()
+        self.ticks_done = 0
+        self.ticks_skipped = 0  # wall clock: a newer sample was already there
+        self.wrong_sender = 0
+        self.ages: dict[int, deque[float]] = {j: deque(maxlen=100_000) for j in hears}
+        self.compute_s: deque[float] = deque(maxlen=100_000)
+
+    # ------------------------------------------------------------ inputs
+    def _take(self, items) -> None:
+        for kind, _env, fields, _arrival in items:
+            if kind == "sensor":
+                if fields["robot"] != self.robot:
+                    self.wrong_sender += 1
+                    continue
+                self.samples[fields["step"]] = wire.sensor_from(fields)
+                if len(self.samples) > 64:
+                    for old in sorted(self.samples)[:32]:
+                        del self.samples[old]
+            elif kind == "clock":
+                self.clock_steps.append(fields["step"])
+            else:
+                j = int(kind.split(":")[1])
+                if fields["robot"] != j:
+                    self.wrong_sender += 1
+                    continue
+                self.shares[j].append(wire.share_from(fields))
+
+    def _latest_shares(self, cutoff: int | None) -> dict[int, SharedState]:
+        """Per sender, the newest share with step <= cutoff (None: the newest received)."""
+        out = {}
+        for j, hist in self.shares.items():
+            best = None
+            for s in hist:
+                if (cutoff is None or s.step <= cutoff) and (best is None or s.step > best.step):
+                    best = s
+            if best is not None:
+                out[j] = best
+        return out
+
+    def _run_step(self, k: int, sample: SensorSample, inputs: dict[int, SharedState]) -> None:
+        t0 = time.perf_counter()
+        res = self.compute(sample, inputs)
+        self.compute_s.append(time.perf_counter() - t0)
+        self.send_cmd("cmd", wire.command_fields(res.command, res.u))
+        if self.sched.shares_at(k):
+            self.send_share("share", wire.share_fields(res.share, res.rho))
+        for j, age in res.ages_s.items():
+            self.ages[j].append(age)
+        self.ticks_done += 1
+
+    # ------------------------------------------------------------ lockstep
+    def run_lockstep(self) -> None:
+        sched = self.sched
+        timeout = self.shell.args.lockstep_timeout
+        for k in range(sched.ticks):
+            step = sched.tick_step(k)
+            want_sample = sched.latest_sensor_step(step)
+            want_share = sched.expected_share_step(k)
+            deadline = time.monotonic() + timeout
+            while True:
+                if self.shell.stopping:
+                    return
+                have_clock = any(c >= step for c in self.clock_steps)
+                missing = self._missing(want_sample, want_share)
+                if have_clock and not missing:
+                    break
+                left = deadline - time.monotonic()
+                if left <= 0:
+                    what = missing if have_clock else [f"clock for step {step}", *missing]
+                    raise LockstepTimeout(
+                        f"{self.shell.role}: tick {k} (t = {sched.seconds(step):.3f} s) waited "
+                        f"{timeout:g} s for: {', '.join(what)}"
+                    )
+                self._take(self.shell.inbox.drain(min(left, 0.5)))
+            while self.clock_steps and self.clock_steps[0] <= step:
+                self.clock_steps.popleft()
+            inputs = {} if want_share is None else self._latest_shares(want_share)
+            self._run_step(k, self.samples[want_sample], inputs)
+
+    def _missing(self, want_sample: int, want_share: int | None) -> list[str]:
+        missing = [] if want_sample in self.samples else [f"own sensor sample at step {want_sample}"]
+        if want_share is not None:
+            for j, hist in self.shares.items():
+                if not any(s.step >= want_share for s in hist):
+                    missing.append(f"share of robot {j} from step {want_share}")
+        return missing
+
+    # ------------------------------------------------------------ wall clock
+    def run_wall(self, t0: float) -> None:
+        sched = self.sched
+        event_driven = sched.control_steps % sched.sensor_steps == 0
+        h = sched.control_steps / sched.physics_hz
+        end_wall = t0 + sched.ticks * h + 1.0
+        next_diag = time.time() + DIAG_PERIOD_S
+        k_next = 0
+        while k_next < sched.ticks and not self.shell.stopping:
+            now = time.time()
+            if now > end_wall:
+                log.warning("%s: run time over with %d of %d ticks done", self.shell.role, k_next, sched.ticks)
+                break
+            if event_driven:
+                self._take(self.shell.inbox.drain(min(0.1, max(0.0, end_wall - now))))
+                due = [s for s in self.samples if s % sched.control_steps == 0 and s >= sched.tick_step(k_next)]
+                if not due:
+                    pass
+                else:
+                    newest = max(due)
+                    k = newest // sched.control_steps
+                    self.ticks_skipped += k - k_next
+                    self._run_step(k, self.samples[newest], self._latest_shares(None))
+                    k_next = k + 1
+            else:
+                tick_wall = t0 + k_next * h
+                self._take(self.shell.inbox.drain(max(0.0, tick_wall - now)))
+                if time.time() >= tick_wall and self.samples:
+                    k = max(k_next, int((time.time() - t0) / h))
+                    self.ticks_skipped += k - k_next
+                    self._run_step(k, self.samples[max(self.samples)], self._latest_shares(None))
+                    k_next = k + 1
+            if time.time() >= next_diag:
+                self.send_diag("diag", {"role": self.shell.role, "body": self.diagnostics()})
+                next_diag = time.time() + DIAG_PERIOD_S
+
+    # ------------------------------------------------------------ reporting
+    def diagnostics(self) -> dict[str, Any]:
+        def pct(values, q):
+            return float(np.percentile(np.fromiter(values, float), q)) if len(values) else None
+
+        return {
+            "role": self.shell.role,
+            "robot": self.robot,
+            "clock": self.shell.clock,
+            "ticks_done": self.ticks_done,
+            "ticks_skipped": self.ticks_skipped,
+            "wrong_sender": self.wrong_sender,
+            "compute_us_p50": (pct(self.compute_s, 50) or 0.0) * 1e6,
+            "compute_us_p99": (pct(self.compute_s, 99) or 0.0) * 1e6,
+            "input_age_ms": {
+                str(j): {
+                    "p50": (pct(a, 50) or 0.0) * 1e3,
+                    "p99": (pct(a, 99) or 0.0) * 1e3,
+                    "max": max(a) * 1e3 if a else None,
+                }
+                for j, a in self.ages.items()
+            },
+            "rejected": dict(self.shell.bus.rejected),
+        }
+
+    def run(self) -> int:
+        start = self.shell.wait_start()
+        if start is None:
+            return 0
+        if self.shell.clock == "lockstep":
+            self.run_lockstep()
+        else:
+            self.run_wall(start.t0_wall_s)
+        log.info("%s done: %d ticks (%s)", self.shell.role, self.ticks_done, self.shell.stop_reason or "end of run")
+        return 0

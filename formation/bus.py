@@ -1,0 +1,187 @@
+"""The project's Zenoh conventions: key expressions, session configuration, validated subscriptions.
+
+Every key lives under ``formation/<namespace>/`` so two runs (or two teams) never see each other.
+The embedded default configuration needs no router: each process is a peer that listens on
+``tcp/127.0.0.1:0`` (peers do not route for other peers, so every peer must listen for gossip to
+build direct links) and connects to whatever ``--connect`` names. Multicast scouting is off, so
+nothing leaves the machine unless the user's configuration says so.
+"""
+
+from __future__ import annotations
+
+import json
+import logging
+import threading
+import time
+from collections import Counter
+from collections.abc import Callable, Iterable
+from pathlib import Path
+from typing import Any
+
+import zenoh
+
+from . import wire
+
+log = logging.getLogger("formation.bus")
+
+
+class Keys:
+    """Key expressions of one run namespace (see docs/wire-contract.md)."""
+
+    def __init__(self, namespace: str):
+        if not namespace or any(c in namespace for c in "/*$?#"):
+            raise ValueError(f"namespace {namespace!r} must be a non-empty key chunk without / * $ ? #")
+        self.root = f"formation/{namespace}"
+
+    def sensor(self, robot: int | str) -> str:
+        return f"{self.root}/robot/{robot}/sensor"
+
+    def cmd(self, robot: int | str) -> str:
+        return f"{self.root}/robot/{robot}/cmd"
+
+    def share(self, robot: int | str) -> str:
+        return f"{self.root}/robot/{robot}/share"
+
+    def diag(self, role: str) -> str:
+        return f"{self.root}/diag/{role}"
+
+    @property
+    def clock(self) -> str:
+        return f"{self.root}/clock"
+
+    @property
+    def start(self) -> str:
+        return f"{self.root}/ctl/start"
+
+    @property
+    def stop(self) -> str:
+        return f"{self.root}/ctl/stop"
+
+    def alive(self, role: str) -> str:
+        return f"{self.root}/alive/{role}"
+
+    @property
+    def alive_all(self) -> str:
+        return f"{self.root}/alive/**"
+
+    def role_of(self, alive_key: str) -> str:
+        return alive_key[len(self.root) + len("/alive/") :]
+
+
+def make_config(
+    listen: Iterable[str] = (), connect: Iterable[str] = (), config_file: Path | None = None
+) -> zenoh.Config:
+    """Session configuration: the user's JSON5 file if given, else the loopback peer default."""
+    if config_file is not None:
+        return zenoh.Config.from_file(str(config_file))
+    listen = list(listen) or ["tcp/127.0.0.1:0"]
+    c = zenoh.Config()
+    c.insert_json5("mode", '"peer"')
+    c.insert_json5("listen/endpoints", json.dumps(listen))
+    c.insert_json5("connect/endpoints", json.dumps(list(connect)))
+    c.insert_json5("scouting/multicast/enabled", "false")
+    return c
+
+
+class Bus:
+    """One process's session: typed publishers, validated subscriptions, readiness tokens.
+
+    Subscription handlers run on Zenoh's threads; they receive ``(envelope, fields)`` of messages
+    that passed validation. Rejected messages are counted per reason (``rejected``) and logged
+    (at most once a second per reason), never raised.
+    """
+
+    def __init__(self, role: str, namespace: str, config: zenoh.Config):
+        self.role = role
+        self.keys = Keys(namespace)
+        zenoh.init_log_from_env_or("error")
+        self.session = zenoh.open(config)
+        self._seq: Counter[str] = Counter()
+        self.rejected: Counter[str] = Counter()
+        self._last_reject_log: dict[str, float] = {}
+        self._lock = threading.Lock()
+        self._subscribers: list[Any] = []
+        self._token = None
+        self._closed = False
+
+    # ------------------------------------------------------------ publishing
+    def publisher(self, key: str, realtime: bool = True) -> Callable[[str, dict[str, Any]], None]:
+        """A function ``send(msg_type, fields)`` putting validated-shape messages on ``key``.
+
+        Real-time traffic (sensor, command, share, clock) uses priority REAL_TIME, express (no
+        batching) and congestion control DROP: a stale state is worth less than a fresh one.
+        """
+        if realtime:
+            pub = self.session.declare_publisher(
+                key,
+                encoding=zenoh.Encoding(wire.ENCODING),
+                congestion_control=zenoh.CongestionControl.BLOCK,
+                priority=zenoh.Priority.REAL_TIME,
+                express=True,
+            )
+        else:
+            pub = self.session.declare_publisher(
+                key, encoding=zenoh.Encoding(wire.ENCODING), congestion_control=zenoh.CongestionControl.BLOCK
+            )
+        sender = self.role
+
+        def send(msg_type: str, fields: dict[str, Any]) -> None:
+            self._seq[key] += 1
+            pub.put(wire.encode(msg_type, sender, self._seq[key], fields))
+
+        return send
+
+    # ------------------------------------------------------------ subscribing
+    def subscribe(self, key: str, expect: str, handler: Callable[[wire.Envelope, dict[str, Any]], None]) -> None:
+        """Deliver every valid message of type ``expect`` on ``key`` to ``handler``."""
+
+        def on_sample(sample: zenoh.Sample) -> None:
+            try:
+                env, fields = wire.decode(sample.payload.to_bytes(), expect)
+            except wire.WireError as exc:
+                self._reject(exc.reason, f"{sample.key_expr}: {exc}")
+                return
+            try:
+                handler(env, fields)
+            except Exception as exc:  # a handler bug must not kill Zenoh's thread silently
+                self._reject("handler_error", f"{sample.key_expr}: {type(exc).__name__}: {exc}")
+
+        self._subscribers.append(self.session.declare_subscriber(key, on_sample))
+
+    def _reject(self, reason: str, detail: str) -> None:
+        with self._lock:
+            self.rejected[reason] += 1
+            now = time.monotonic()
+            if now - self._last_reject_log.get(reason, -10.0) >= 1.0:
+                self._last_reject_log[reason] = now
+                log.warning("rejected message (%s, %d so far): %s", reason, self.rejected[reason], detail)
+
+    # ------------------------------------------------------------ readiness
+    def declare_alive(self) -> None:
+        """Liveliness token ``alive/<role>``: declared after every subscriber, so a peer that sees it
+        also knows this process's subscriptions (declarations travel in order on one link)."""
+        self._token = self.session.liveliness().declare_token(self.keys.alive(self.role))
+
+    def watch_alive(self, on_change: Callable[[str, bool], None]) -> None:
+        """Call ``on_change(role, alive)`` for every token of the namespace, present ones included."""
+
+        def on_sample(sample: zenoh.Sample) -> None:
+            on_change(self.keys.role_of(str(sample.key_expr)), sample.kind == zenoh.SampleKind.PUT)
+
+        self._subscribers.append(
+            self.session.liveliness().declare_subscriber(self.keys.alive_all, on_sample, history=True)
+        )
+
+    def close(self) -> None:
+        """Undeclare and close the session (required: an open session hangs the exit)."""
+        if self._closed:
+            return
+        self._closed = True
+        try:
+            if self._token is not None:
+                self._token.undeclare()
+            for s in self._subscribers:
+                s.undeclare()
+        except Exception:  # closing must always reach session.close()
+            pass
+        self.session.close()

@@ -1,0 +1,280 @@
+"""``formation plant``: the real-time robot emulator, one implementation of the wire contract.
+
+Emulates every robot of the scenario (or those of ``--robots``) with fixed-step physics. Publishes
+each robot's sensor message at ``sensor_hz``, applies the latest command with zero-order hold
+(torques saturated at the robot's limit; velocity commands through an inner motor loop), and
+zeroes a robot's torques when no fresh command came for ``command_timeout_ms``.
+
+- wall clock: simulated time is locked to the real clock (t = wall - t0). The loop wakes at every
+  sensor instant and whenever a command arrives; it integrates up to the command's arrival
+  before applying it, and catches up after a late wake-up (counted as an overrun when later than
+  one sensor period).
+- lockstep: the plant owns the clock. At each control tick it publishes the sensor samples and a
+  ``clock`` message, then waits until every robot's command for that tick has arrived.
+"""
+
+from __future__ import annotations
+
+import argparse
+import logging
+import time
+from collections import deque
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+
+from formation import wire
+from formation.process import LockstepTimeout, ProcessShell, setup_logging
+from formation.schedule import Schedule
+from formation.team import PlantCore
+
+log = logging.getLogger("formation.plant")
+
+DIAG_PERIOD_S = 1.0
+
+
+def _percentile(values, q: float) -> float | None:
+    return float(np.percentile(np.fromiter(values, float), q)) if len(values) else None
+
+
+class PlantProcess:
+    def __init__(self, shell: ProcessShell, robots: tuple[int, ...] | None, ground_truth: Path | None):
+        self.shell = shell
+        s = shell.scenario
+        self.core = PlantCore(s, robots)
+        self.robots = self.core.robots
+        self.sched = Schedule.of(s)
+        self.ground_truth_path = ground_truth
+        self.timeout_s = s.plant.command_timeout_ms / 1000.0
+        bus = shell.bus
+        self.send_sensor = {r: bus.publisher(bus.keys.sensor(r)) for r in self.robots}
+        self.send_clock = bus.publisher(bus.keys.clock)
+        self.send_diag = bus.publisher(bus.keys.diag(shell.role), realtime=False)
+        for r in self.robots:
+            bus.subscribe(bus.keys.cmd(r), "cmd", shell.inbox.handler(f"cmd:{r}"))
+        # bookkeeping
+        self.gt_t: list[float] = []
+        self.gt_states: list[np.ndarray] = []
+        self.published_wall: dict[int, float] = {}  # sensor step -> wall time it went out
+        self.loop_latency_ms: deque[float] = deque(maxlen=200_000)
+        self.lateness_ms: deque[float] = deque(maxlen=200_000)
+        self.overruns = 0
+        self.commands = {r: 0 for r in self.robots}
+        self.commands_stale = {r: 0 for r in self.robots}  # older than the one already applied
+        self.commands_wrong_robot = 0
+        self.watchdog_trips = {r: 0 for r in self.robots}
+        self.last_applied_step = {r: -1 for r in self.robots}
+        self.last_command_wall = {r: 0.0 for r in self.robots}
+        self.zeroed = {r: True for r in self.robots}
+        self.samples_published = 0
+        self.events: list[str] = []
+
+    # ------------------------------------------------------------ shared pieces
+    def _publish_samples(self) -> None:
+        now = time.time()
+        self.published_wall[self.core.step] = now
+        if len(self.published_wall) > 4096:  # keep only recent steps for latency matching
+            for old in sorted(self.published_wall)[:2048]:
+                del self.published_wall[old]
+        for r in self.robots:
+            self.send_sensor[r]("sensor", wire.sensor_fields(self.core.sample(r)))
+        self.samples_published += 1
+        if self.ground_truth_path is not None:
+            self.gt_t.append(self.core.t_s)
+            self.gt_states.append(self.core.states.copy())
+
+    def _apply(self, robot: int, fields: dict[str, Any], arrival_wall: float) -> bool:
+        """Apply one command; False if it was stale or for another robot."""
+        if fields["robot"] != robot:
+            self.commands_wrong_robot += 1
+            return False
+        step = fields["step"]
+        if step <= self.last_applied_step[robot]:
+            self.commands_stale[robot] += 1
+            return False
+        self.last_applied_step[robot] = step
+        self.commands[robot] += 1
+        if fields["mode"] == "torque":
+            self.core.set_torques(robot, np.array(fields["tau"]))
+        else:
+            self.core.set_velocity(robot, fields["v_mps"], fields["omega_radps"])
+        self.last_command_wall[robot] = arrival_wall
+        if self.zeroed[robot] and self.watchdog_trips[robot]:
+            self._event(f"robot {robot}: commands resumed at t = {self.core.t_s:.3f} s")
+        self.zeroed[robot] = False
+        sent = self.published_wall.get(step)
+        if sent is not None:
+            self.loop_latency_ms.append((time.time() - sent) * 1000.0)
+        return True
+
+    def _event(self, text: str) -> None:
+        self.events.append(text)
+        log.warning(text)
+
+    def diagnostics(self, elapsed_wall: float | None = None) -> dict[str, Any]:
+        lat = self.lateness_ms
+        loop = self.loop_latency_ms
+        return {
+            "role": self.shell.role,
+            "clock": self.shell.clock,
+            "robots": list(self.robots),
+            "sim_time_s": self.core.t_s,
+            "samples_published": self.samples_published,
+            "achieved_sensor_hz": (self.samples_published / elapsed_wall) if elapsed_wall else None,
+            "overruns": self.overruns,
+            "lateness_ms_p50": _percentile(lat, 50),
+            "lateness_ms_p99": _percentile(lat, 99),
+            "lateness_ms_max": max(lat) if lat else None,
+            "loop_latency_ms_p50": _percentile(loop, 50),
+            "loop_latency_ms_p99": _percentile(loop, 99),
+            "loop_latency_ms_max": max(loop) if loop else None,
+            "commands_applied": {str(r): n for r, n in self.commands.items()},
+            "commands_stale": {str(r): n for r, n in self.commands_stale.items()},
+            "commands_wrong_robot": self.commands_wrong_robot,
+            "watchdog_trips": {str(r): n for r, n in self.watchdog_trips.items()},
+            "rejected": dict(self.shell.bus.rejected),
+            "events": self.events[-50:],
+        }
+
+    # ------------------------------------------------------------ lockstep
+    def run_lockstep(self) -> None:
+        if set(self.robots) != set(self.shell.scenario.robot_ids):
+            raise SystemExit("lockstep needs one plant emulating every robot (it owns the clock); drop --robots")
+        sched, core = self.sched, self.core
+        next_sensor = next_control = 0
+        pending: dict[int, dict[str, Any]] = {}
+        while core.step < sched.total_steps and not self.shell.stopping:
+            if core.step == next_sensor:
+                self._publish_samples()
+                next_sensor += sched.sensor_steps
+            if core.step == next_control:
+                self.send_clock("clock", {"step": core.step, "t_s": core.t_s})
+                self._wait_commands(core.step, pending)
+                next_control += sched.control_steps
+            core.advance(min(next_sensor, next_control, sched.total_steps) - core.step)
+
+    def _wait_commands(self, step: int, pending: dict[int, dict[str, Any]]) -> None:
+        """Block until every robot's command for ``step`` arrived; apply them."""
+        deadline = time.monotonic() + self.shell.args.lockstep_timeout
+        missing = set(self.robots)
+        for r in list(missing):
+            if r in pending and pending[r]["step"] == step:
+                self._apply(r, pending.pop(r), time.time())
+                missing.discard(r)
+        while missing:
+            if self.shell.stopping:
+                return
+            left = deadline - time.monotonic()
+            if left <= 0:
+                raise LockstepTimeout(
+                    f"plant: no command for step {step} (t = {self.core.t_s:.3f} s) from robot(s) "
+                    f"{', '.join(str(r) for r in sorted(missing))} after {self.shell.args.lockstep_timeout:g} s"
+                )
+            for kind, _env, fields, arrival in self.shell.inbox.drain(min(left, 0.5)):
+                robot = int(kind.split(":")[1])
+                if fields["step"] == step and robot in missing:
+                    if self._apply(robot, fields, arrival):
+                        missing.discard(robot)
+                elif fields["step"] > step:
+                    pending[robot] = fields  # cannot happen in lockstep, kept rather than lost
+                else:
+                    self.commands_stale[robot] += 1
+
+    # ------------------------------------------------------------ wall clock
+    def run_wall(self, t0: float) -> None:
+        sched, core = self.sched, self.core
+        hz = sched.physics_hz
+        period_s = sched.sensor_steps / hz
+        for r in self.robots:
+            self.last_command_wall[r] = t0
+        wait = t0 - time.time()
+        if wait > 0:
+            time.sleep(wait)
+        next_sensor = 0
+        next_diag = time.time() + DIAG_PERIOD_S
+
+        def advance_to(target: int) -> None:
+            nonlocal next_sensor
+            while core.step < target:
+                core.advance(min(next_sensor, target) - core.step)
+                if core.step == next_sensor and core.step < sched.total_steps:
+                    self._publish_samples()
+                    late = time.time() - (t0 + core.step / hz)
+                    self.lateness_ms.append(late * 1000.0)
+                    if late > period_s:
+                        self.overruns += 1
+                    next_sensor += sched.sensor_steps
+
+        # step 0 goes out at t0
+        self._publish_samples()
+        self.lateness_ms.append((time.time() - t0) * 1000.0)
+        next_sensor = sched.sensor_steps
+        while core.step < sched.total_steps and not self.shell.stopping:
+            timeout = t0 + next_sensor / hz - time.time()
+            items = self.shell.inbox.drain(timeout)
+            for kind, _env, fields, arrival in sorted(items, key=lambda it: it[3]):
+                robot = int(kind.split(":")[1])
+                advance_to(min(int((arrival - t0) * hz), sched.total_steps))
+                self._apply(robot, fields, arrival)
+            now = time.time()
+            advance_to(min(int((now - t0) * hz), sched.total_steps))
+            for r in self.robots:
+                if not self.zeroed[r] and now - self.last_command_wall[r] > self.timeout_s:
+                    self.core.set_torques(r, np.zeros(2))
+                    self.zeroed[r] = True
+                    self.watchdog_trips[r] += 1
+                    self._event(
+                        f"watchdog: robot {r} had no command for {self.timeout_s * 1000:.0f} ms at "
+                        f"t = {core.t_s:.3f} s; torques zeroed"
+                    )
+            if now >= next_diag:
+                self.send_diag("diag", {"role": self.shell.role, "body": self.diagnostics(now - t0)})
+                next_diag = now + DIAG_PERIOD_S
+
+    # ------------------------------------------------------------ ending
+    def save(self, elapsed_wall: float | None) -> None:
+        if self.ground_truth_path is not None:
+            self.ground_truth_path.parent.mkdir(parents=True, exist_ok=True)
+            np.savez_compressed(
+                self.ground_truth_path,
+                time=np.array(self.gt_t),
+                states=np.array(self.gt_states).reshape(len(self.gt_t), len(self.robots), 5),
+                robot_ids=np.array(self.robots),
+            )
+        self.shell.write_json("diag/plant.json", self.diagnostics(elapsed_wall))
+
+
+def add_arguments(p: argparse.ArgumentParser) -> None:
+    p.add_argument("--robots", default=None, metavar="IDS", help="comma-separated robot ids to emulate (default: all)")
+    p.add_argument(
+        "--ground-truth",
+        type=Path,
+        default=None,
+        metavar="FILE",
+        help="record the true states at the sensor rate into this .npz file",
+    )
+
+
+def main(args: argparse.Namespace) -> int:
+    setup_logging("plant")
+    robots = tuple(int(x) for x in args.robots.split(",")) if args.robots else None
+    shell = ProcessShell("plant", args)
+    plant = None
+    start_wall = None
+    try:
+        plant = PlantProcess(shell, robots, args.ground_truth)
+        start = shell.wait_start()
+        if start is None:
+            return 0
+        start_wall = start.t0_wall_s if shell.clock == "wall" else time.time()
+        if shell.clock == "lockstep":
+            plant.run_lockstep()
+        else:
+            plant.run_wall(start.t0_wall_s)
+        log.info("plant done at t = %.3f s (%s)", plant.core.t_s, shell.stop_reason or "end of run")
+        return 0
+    finally:
+        if plant is not None:
+            plant.save(time.time() - start_wall if start_wall else None)
+        shell.close()

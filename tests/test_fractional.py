@@ -1,0 +1,246 @@
+"""Streaming fractional operators against closed forms, their convergence order and their memory."""
+
+from __future__ import annotations
+
+import math
+
+import numpy as np
+import pytest
+
+from formation.fractional import CaputoL1, GrunwaldLetnikov
+
+A = 0.78  # the paper's Caputo order
+Q = 1.0 - A  # the RL order the consistent law uses
+
+
+def run(op, values) -> np.ndarray:
+    """Feed samples one by one; return the outputs stacked (samples, channels)."""
+    return np.array([op.step(v) for v in values])
+
+
+def grid(h: float, T: float) -> np.ndarray:
+    return np.arange(int(round(T / h)) + 1) * h
+
+
+def rl_power(k: float, q: float, t: np.ndarray) -> np.ndarray:
+    """Riemann-Liouville (and Caputo, for k >= 1) D^q t^k = Gamma(k+1)/Gamma(k+1-q) t^(k-q)."""
+    return math.gamma(k + 1) / math.gamma(k + 1 - q) * t ** (k - q)
+
+
+def gl_direct(q: float, h: float, f: np.ndarray, window: int | None = None) -> float:
+    """GL sum at the last sample, weights by the recursion, computed from scratch."""
+    n = f.shape[0] if window is None else min(window, f.shape[0])
+    w = np.empty(n)
+    w[0] = 1.0
+    for k in range(1, n):
+        w[k] = w[k - 1] * (1.0 - (q + 1.0) / k)
+    return h ** (-q) * float(np.dot(w, f[::-1][:n]))
+
+
+def l1_direct(a: float, h: float, f: np.ndarray, window: int | None = None) -> float:
+    """L1 Caputo sum at the last sample, from scratch (window counts differences)."""
+    diffs = np.diff(f)[::-1]  # newest first
+    n = diffs.shape[0] if window is None else min(window, diffs.shape[0])
+    j = np.arange(n, dtype=float)
+    b = (j + 1) ** (1 - a) - j ** (1 - a)
+    return h ** (-a) / math.gamma(2 - a) * float(np.dot(b, diffs[:n]))
+
+
+def observed_order(errors: list[float]) -> list[float]:
+    """log2 of successive error ratios for steps halving each time."""
+    return [math.log2(errors[k] / errors[k + 1]) for k in range(len(errors) - 1)]
+
+
+# ---------------------------------------------------------------- Caputo L1, a = 0.78
+
+
+def test_caputo_of_t_matches_closed_form_at_every_sample():
+    # L1 interpolates linearly, so it is exact on f = t (up to rounding) at every h
+    for h in (1e-2, 1e-3):
+        t = grid(h, 1.0)
+        out = run(CaputoL1(A, h), t)[:, 0]
+        exact = t ** (1 - A) / math.gamma(2 - A)
+        np.testing.assert_allclose(out, exact, rtol=0, atol=1e-12)
+
+
+def test_caputo_of_t_squared_converges_at_order_two_minus_a():
+    T = 1.0
+    exact = 2 * T ** (2 - A) / math.gamma(3 - A)
+    errors = []
+    for h in (1e-2, 5e-3, 2.5e-3, 1.25e-3):
+        out = run(CaputoL1(A, h), grid(h, T) ** 2)
+        errors.append(abs(out[-1, 0] - exact))
+    assert errors[-1] < 3e-4
+    for p in observed_order(errors):
+        assert 2 - A - 0.1 < p < 2 - A + 0.1, (errors, p)
+
+
+def test_caputo_of_t_squared_whole_trajectory():
+    h = 1e-3
+    t = grid(h, 2.0)
+    out = run(CaputoL1(A, h), t**2)[:, 0]
+    exact = 2 * t ** (2 - A) / math.gamma(3 - A)
+    assert np.max(np.abs(out - exact)) < 5e-4
+
+
+def test_caputo_of_constant_is_zero_exactly():
+    # also past the initial buffer capacity (4096) to exercise regrowth
+    out = run(CaputoL1(A, 1e-3), np.full(5000, 3.7))
+    assert np.array_equal(out, np.zeros_like(out))
+
+
+def test_caputo_ignores_starting_value():
+    h = 1e-3
+    t = grid(h, 0.5)
+    a = run(CaputoL1(A, h), t**2)
+    b = run(CaputoL1(A, h), t**2 + 5.0)
+    np.testing.assert_allclose(a, b, rtol=0, atol=1e-9)
+
+
+def test_caputo_order_one_is_backward_difference():
+    rng = np.random.default_rng(0)
+    h = 0.01
+    x = rng.normal(size=300)
+    out = run(CaputoL1(1.0, h), x)[:, 0]
+    assert out[0] == 0.0
+    np.testing.assert_allclose(out[1:], np.diff(x) / h, rtol=1e-12, atol=1e-12)
+
+
+def test_caputo_long_full_memory_matches_direct_sum():
+    rng = np.random.default_rng(1)
+    h = 1e-3
+    x = np.cumsum(rng.normal(size=6000)) * 1e-2
+    op = CaputoL1(A, h)
+    outs = run(op, x)[:, 0]
+    for k in (10, 4095, 4097, 5999):
+        assert outs[k] == pytest.approx(l1_direct(A, h, x[: k + 1]), rel=1e-10, abs=1e-12)
+
+
+@pytest.mark.parametrize("a", [0.0, -0.1, 1.5])
+def test_caputo_rejects_order_outside_zero_one(a):
+    with pytest.raises(ValueError):
+        CaputoL1(a, 1e-3)
+
+
+def test_operators_reject_non_positive_step():
+    with pytest.raises(ValueError):
+        CaputoL1(A, 0.0)
+    with pytest.raises(ValueError):
+        GrunwaldLetnikov(Q, -1e-3)
+
+
+# ---------------------------------------------------------------- Grunwald-Letnikov (RL)
+
+
+@pytest.mark.parametrize("k", [1, 2])
+def test_gl_rl_derivative_of_powers_converges_at_first_order(k):
+    T = 1.0
+    exact = rl_power(k, Q, np.array(T))
+    errors = []
+    for h in (1e-2, 5e-3, 2.5e-3, 1.25e-3):
+        out = run(GrunwaldLetnikov(Q, h), grid(h, T) ** k)
+        errors.append(abs(out[-1, 0] - exact))
+    assert errors[-1] < 5e-4
+    for p in observed_order(errors):
+        assert 0.9 < p < 1.1, (errors, p)
+
+
+@pytest.mark.parametrize("k", [1, 2])
+def test_gl_fractional_integral_converges(k):
+    q = -0.5  # I^0.5
+    T = 1.0
+    exact = rl_power(k, q, np.array(T))
+    errors = []
+    for h in (1e-2, 5e-3, 2.5e-3):
+        out = run(GrunwaldLetnikov(q, h), grid(h, T) ** k)
+        errors.append(abs(out[-1, 0] - exact))
+    assert errors[-1] < 2e-3
+    for p in observed_order(errors):
+        assert 0.85 < p < 1.15, (errors, p)
+
+
+def test_gl_rl_derivative_of_constant_is_not_zero():
+    # Riemann-Liouville (unlike Caputo): D^q 1 = t^-q / Gamma(1 - q)
+    h = 1e-3
+    t = grid(h, 1.0)
+    out = run(GrunwaldLetnikov(Q, h), np.ones_like(t))[:, 0]
+    exact = t[-1] ** (-Q) / math.gamma(1 - Q)
+    assert out[-1] == pytest.approx(exact, rel=2e-3)
+
+
+def test_gl_order_zero_is_identity_exactly():
+    rng = np.random.default_rng(2)
+    x = rng.normal(size=2000)
+    out = run(GrunwaldLetnikov(0.0, 1e-3), x)[:, 0]
+    assert np.array_equal(out, x)
+
+
+def test_gl_order_one_is_backward_difference():
+    rng = np.random.default_rng(3)
+    h = 0.01
+    x = rng.normal(size=300)
+    out = run(GrunwaldLetnikov(1.0, h), x)[:, 0]
+    assert out[0] == pytest.approx(x[0] / h)
+    np.testing.assert_allclose(out[1:], np.diff(x) / h, rtol=1e-12, atol=1e-10)
+
+
+def test_gl_long_full_memory_matches_direct_sum():
+    rng = np.random.default_rng(4)
+    h = 1e-3
+    x = rng.normal(size=6000)
+    outs = run(GrunwaldLetnikov(Q, h), x)[:, 0]
+    for k in (0, 1023, 1024, 4097, 5999):
+        assert outs[k] == pytest.approx(gl_direct(Q, h, x[: k + 1]), rel=1e-10, abs=1e-10)
+
+
+# ---------------------------------------------------------------- memory windows
+
+
+@pytest.mark.parametrize("kind", ["caputo", "gl"])
+def test_window_equals_full_memory_until_full_then_differs(kind):
+    n = 50
+    h = 1e-2
+    x = np.sin(grid(h, 3.0)) + 0.5  # 301 samples
+    make = (lambda w: CaputoL1(A, h, window=w)) if kind == "caputo" else (lambda w: GrunwaldLetnikov(Q, h, window=w))
+    full = run(make(None), x)[:, 0]
+    win = run(make(n), x)[:, 0]
+    np.testing.assert_allclose(win[: n - 1], full[: n - 1], rtol=1e-13, atol=1e-13)
+    assert np.all(np.abs(win[2 * n :] - full[2 * n :]) > 1e-6)
+
+
+def test_gl_window_is_the_truncated_sum_past_buffer_capacity():
+    rng = np.random.default_rng(5)
+    h, n = 1e-3, 100
+    x = rng.normal(size=9000)  # > window + 4096: the windowed buffer is recycled twice
+    outs = run(GrunwaldLetnikov(Q, h, window=n), x)[:, 0]
+    for k in (n - 1, n, 4195, 4196, 4197, 8999):
+        assert outs[k] == pytest.approx(gl_direct(Q, h, x[: k + 1], window=n), rel=1e-10, abs=1e-10)
+
+
+def test_caputo_window_is_the_truncated_sum_past_buffer_capacity():
+    rng = np.random.default_rng(6)
+    h, n = 1e-3, 100
+    x = np.cumsum(rng.normal(size=9000)) * 1e-2
+    outs = run(CaputoL1(A, h, window=n), x)[:, 0]
+    for k in (n, n + 1, 4196, 4197, 4198, 8999):
+        assert outs[k] == pytest.approx(l1_direct(A, h, x[: k + 1], window=n), rel=1e-10, abs=1e-12)
+
+
+# ---------------------------------------------------------------- vector channels
+
+
+@pytest.mark.parametrize("kind", ["caputo", "gl"])
+def test_two_channels_behave_like_two_scalar_operators(kind):
+    h = 1e-3
+    t = grid(h, 5.0)  # 5001 samples: past the first buffer regrowth
+    x = np.stack([t**2, np.cos(3 * t)], axis=1)
+    if kind == "caputo":
+        make = lambda c: CaputoL1(A, h, channels=c)  # noqa: E731
+    else:
+        make = lambda c: GrunwaldLetnikov(Q, h, channels=c)  # noqa: E731
+    both = run(make(2), x)
+    assert both.shape == (t.shape[0], 2)
+    for c in range(2):
+        single = run(make(1), x[:, c])[:, 0]
+        np.testing.assert_allclose(both[:, c], single, rtol=1e-12, atol=1e-12)
+    assert not np.allclose(both[:, 0], both[:, 1])

@@ -1,0 +1,312 @@
+"""``formation run``: start the team as separate processes over Zenoh, run it, tear it down.
+
+Children (each ``python -m tools.cli <role> ...``): the plant, the leader, one agent per follower
+and the monitor. The launcher is a Zenoh peer listening on a free loopback port; children connect
+to it and to each other (every peer also listens, so gossip builds direct links).
+
+Sequence: write ``DIR/scenario.toml`` (the resolved scenario every child reads) -> spawn children
+-> wait for every child's liveliness token -> publish ``start`` (wall clock: t0 slightly in the
+future) -> watch the children until they finish -> merge their results into ``DIR/metrics.json``.
+A child that dies stops the run: the launcher waits long enough for the plant's command watchdog
+to act, stops the rest, names the child with its last log lines and exits non-zero. Ctrl-C stops
+every child cleanly; results written so far are kept. Teardown is SIGINT, then SIGTERM, then
+SIGKILL, each with a timeout, so no process is left behind.
+"""
+
+from __future__ import annotations
+
+import json
+import os
+import signal
+import socket
+import subprocess
+import sys
+import threading
+import time
+import uuid
+from collections import deque
+from dataclasses import dataclass, field
+from pathlib import Path
+from typing import Any
+
+from formation.bus import Bus, make_config
+from formation.process import role_file
+from formation.scenario import Scenario
+
+START_DELAY_S = 1.0  # wall clock: t0 this far after the start message, so every process is waiting
+READY_TIMEOUT_S = 60.0
+TEARDOWN_S = (3.0, 2.0)  # grace after SIGINT, then after SIGTERM, before SIGKILL
+
+
+def free_port() -> int:
+    with socket.socket(socket.AF_INET, socket.SOCK_STREAM) as s:
+        s.bind(("127.0.0.1", 0))
+        return s.getsockname()[1]
+
+
+@dataclass
+class Child:
+    role: str
+    argv: list[str]
+    log_path: Path
+    proc: subprocess.Popen | None = None
+    tail: deque = field(default_factory=lambda: deque(maxlen=20))
+    reader: threading.Thread | None = None
+
+    @property
+    def name(self) -> str:
+        return role_file(self.role)
+
+
+class Launcher:
+    def __init__(
+        self,
+        scenario: Scenario,
+        out: Path,
+        clock: str,
+        namespace: str | None = None,
+        echo: bool = True,
+        extra_args: dict[str, list[str]] | None = None,
+    ):
+        self.scenario = scenario
+        self.out = Path(out)
+        self.clock = clock
+        self.namespace = namespace or f"run-{uuid.uuid4().hex[:8]}"
+        self.echo = echo
+        self.extra_args = extra_args or {}
+        self.children: list[Child] = []
+        self.port = free_port()
+        self.failure: str | None = None
+        self.interrupted = False
+        self._print_lock = threading.Lock()
+
+    # ------------------------------------------------------------ children
+    def _argv(self, role: str) -> list[str]:
+        sub, *rest = role.split("/")
+        argv = [
+            sys.executable,
+            "-m",
+            "tools.cli",
+            sub,
+            "--scenario",
+            str(self.out / "scenario.toml"),
+            "--namespace",
+            self.namespace,
+            "--clock",
+            self.clock,
+            "--connect",
+            f"tcp/127.0.0.1:{self.port}",
+            "--out",
+            str(self.out),
+        ]
+        if sub == "agent":
+            argv += ["--robot", rest[0]]
+        if sub == "plant":
+            argv += ["--ground-truth", str(self.out / "ground_truth.npz")]
+        return argv + self.extra_args.get(role, []) + self.extra_args.get(sub, [])
+
+    def roles(self) -> list[str]:
+        return ["plant", "leader", *[f"agent/{f.id}" for f in self.scenario.followers], "monitor"]
+
+    def _spawn(self, child: Child) -> None:
+        env = dict(os.environ, PYTHONUNBUFFERED="1")
+        child.log_path.parent.mkdir(parents=True, exist_ok=True)
+        # Each child gets its own process group, so a Ctrl-C in the terminal reaches the launcher only
+        # and the launcher decides the order of shutdown.
+        child.proc = subprocess.Popen(
+            child.argv,
+            stdout=subprocess.PIPE,
+            stderr=subprocess.STDOUT,
+            stdin=subprocess.DEVNULL,
+            env=env,
+            start_new_session=True,
+        )
+        child.reader = threading.Thread(target=self._pump, args=(child,), daemon=True)
+        child.reader.start()
+
+    def _pump(self, child: Child) -> None:
+        with open(child.log_path, "w", encoding="utf-8") as log:
+            for raw in child.proc.stdout:
+                line = raw.decode("utf-8", "replace").rstrip("\n")
+                log.write(line + "\n")
+                log.flush()
+                child.tail.append(line)
+                if self.echo:
+                    with self._print_lock:
+                        print(f"[{child.name}] {line}", flush=True)
+
+    def say(self, text: str) -> None:
+        with self._print_lock:
+            print(f"[run] {text}", flush=True)
+
+    # ------------------------------------------------------------ phases
+    def _wait_ready(self, bus: Bus) -> None:
+        alive: set[str] = set()
+        cond = threading.Condition()
+
+        def on_change(role: str, up: bool) -> None:
+            with cond:
+                (alive.add if up else alive.discard)(role)
+                cond.notify_all()
+
+        bus.watch_alive(on_change)
+        want = {c.role for c in self.children}
+        deadline = time.monotonic() + READY_TIMEOUT_S
+        with cond:
+            while not want <= alive:
+                self._check_children(before_start=True)
+                if self.failure or self.interrupted:
+                    return
+                if time.monotonic() > deadline:
+                    self.failure = f"not ready after {READY_TIMEOUT_S:g} s: {', '.join(sorted(want - alive))}"
+                    return
+                cond.wait(0.1)
+
+    def _check_children(self, before_start: bool = False) -> bool:
+        """True when every child has exited; sets ``failure`` on the first abnormal exit."""
+        done = True
+        for c in self.children:
+            rc = c.proc.poll()
+            if rc is None:
+                done = False
+            elif rc != 0 and self.failure is None:
+                c.reader.join(timeout=1.0)
+                tail = "\n".join(f"    {line}" for line in list(c.tail)[-10:])
+                when = "before the start" if before_start else "during the run"
+                self.failure = f"{c.name} exited with code {rc} {when}; its last lines:\n{tail}"
+        return done
+
+    def _teardown(self) -> None:
+        for sig, grace in ((signal.SIGINT, TEARDOWN_S[0]), (signal.SIGTERM, TEARDOWN_S[1]), (signal.SIGKILL, 2.0)):
+            alive = [c for c in self.children if c.proc is not None and c.proc.poll() is None]
+            if not alive:
+                break
+            for c in alive:
+                try:
+                    c.proc.send_signal(sig)
+                except ProcessLookupError:
+                    pass
+            deadline = time.monotonic() + grace
+            while time.monotonic() < deadline and any(c.proc.poll() is None for c in alive):
+                time.sleep(0.05)
+            if sig != signal.SIGINT:
+                self.say(f"sent {sig.name} to {', '.join(c.name for c in alive)}")
+        for c in self.children:
+            if c.reader is not None:
+                c.reader.join(timeout=2.0)
+
+    def _on_sigint(self, signum: int, _frame: Any) -> None:
+        self.interrupted = True
+
+    # ------------------------------------------------------------ the run
+    def run(self) -> int:
+        self.out.mkdir(parents=True, exist_ok=True)
+        (self.out / "scenario.toml").write_text(self.scenario.to_toml())
+        self.children = [Child(r, self._argv(r), self.out / "logs" / f"{role_file(r)}.log") for r in self.roles()]
+        old = {s: signal.signal(s, self._on_sigint) for s in (signal.SIGINT, signal.SIGTERM)}
+        bus = Bus("launcher", self.namespace, make_config([f"tcp/127.0.0.1:{self.port}"], []))
+        t_start = time.time()
+        try:
+            send_start = bus.publisher(bus.keys.start, realtime=False)
+            send_stop = bus.publisher(bus.keys.stop, realtime=False)
+            for c in self.children:
+                self._spawn(c)
+            self.say(
+                f"namespace {self.namespace}, {len(self.children)} processes, clock {self.clock}, "
+                f"{self.scenario.duration_s:g} s of {self.scenario.name} with {self.scenario.controller}"
+            )
+            self._wait_ready(bus)
+            if self.failure is None and not self.interrupted:
+                t0 = time.time() + (START_DELAY_S if self.clock == "wall" else 0.0)
+                send_start("start", {"t0_wall_s": t0, "clock": self.clock, "roles": [c.role for c in self.children]})
+                self.say("started")
+                self._watch(t0)
+            if self.interrupted:
+                self.say("interrupted: stopping every process")
+                send_stop("stop", {"reason": "interrupted"})
+            elif self.failure:
+                self.say(f"FAILED: {self.failure}")
+                send_stop("stop", {"reason": "a process failed"})
+        finally:
+            self._teardown()
+            bus.close()
+            for s, h in old.items():
+                signal.signal(s, h)
+        wall = time.time() - t_start
+        metrics = self.merge_results(wall)
+        if metrics is not None:
+            idx = metrics["indices"]["paper"]
+            self.say(
+                f"RMSE {idx['RMSE']:.4f}  ISE {idx['ISE']:.1f}  IAE {idx['IAE']:.1f}  final E "
+                f"{metrics['final_E']:.4f} m -> {self.out}/metrics.json"
+            )
+        if self.failure:
+            return 1
+        if self.interrupted:
+            return 130
+        return 0
+
+    def _watch(self, t0: float) -> None:
+        s = self.scenario
+        wall_limit = t0 + s.duration_s + 30.0 if self.clock == "wall" else None
+        while True:
+            if self._check_children():
+                return
+            if self.failure:
+                # let the plant's command watchdog act (and be recorded) before stopping the rest
+                time.sleep(s.plant.command_timeout_ms / 1000.0 + 0.3)
+                return
+            if self.interrupted:
+                return
+            if wall_limit is not None and time.time() > wall_limit:
+                self.failure = "the run did not finish 30 s after its duration"
+                return
+            time.sleep(0.05)
+
+    # ------------------------------------------------------------ results
+    def merge_results(self, wall_s: float) -> dict[str, Any] | None:
+        """metrics.json = the monitor's metrics + real-time and network figures from every process."""
+        path = self.out / "metrics.json"
+        if not path.exists():
+            self.say("no metrics.json: the monitor wrote nothing")
+            return None
+        metrics = json.loads(path.read_text())
+        diag = {}
+        for c in self.children:
+            f = self.out / "diag" / f"{c.name}.json"
+            if f.exists():
+                diag[c.name] = json.loads(f.read_text())
+        plant = diag.get("plant", {})
+        metrics["run"] = {
+            "clock": self.clock,
+            "namespace": self.namespace,
+            "wall_time_s": wall_s,
+            "exit": "failed" if self.failure else ("interrupted" if self.interrupted else "ok"),
+            "failure": self.failure,
+        }
+        metrics["realtime"] = {
+            k: plant.get(k)
+            for k in (
+                "achieved_sensor_hz",
+                "overruns",
+                "lateness_ms_p50",
+                "lateness_ms_p99",
+                "lateness_ms_max",
+                "loop_latency_ms_p50",
+                "loop_latency_ms_p99",
+                "loop_latency_ms_max",
+                "watchdog_trips",
+                "commands_stale",
+            )
+        }
+        metrics["network"] = {
+            "input_age_ms": {name: d.get("input_age_ms") for name, d in diag.items() if name.startswith("agent")},
+            "rejected": {name: d.get("rejected", {}) for name, d in diag.items()},
+            "ticks_skipped": {name: d.get("ticks_skipped") for name, d in diag.items() if "ticks_skipped" in d},
+        }
+        path.write_text(json.dumps(metrics, indent=2) + "\n")
+        return metrics
+
+
+def default_out(scenario: Scenario) -> Path:
+    return Path("runs") / f"{time.strftime('%Y%m%d-%H%M%S')}-{scenario.name}-{scenario.controller}"
