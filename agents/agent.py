@@ -4,6 +4,8 @@ from __future__ import annotations
 
 import argparse
 
+import numpy as np
+
 from agents.control_loop import ControlLoop, StepResult
 from formation.process import ProcessShell, role_file, setup_logging
 from formation.team import FollowerCore
@@ -26,17 +28,15 @@ def main(args: argparse.Namespace) -> int:
             )
         core = FollowerCore(shell.scenario, args.robot)
 
-        def compute(sample, inputs):
-            out = core.step(sample, inputs)
-            law = out.law
-            u = law.u if law is not None else out.share.u
-            return StepResult(out.command, out.share, u, law.rho if law is not None else out.share.S, out.ages_s)
+        def compute(step: int) -> StepResult:
+            out = core.step(step)
+            rho = out.law.rho if out.law is not None else np.zeros(2)
+            return StepResult(out.command, out.share, out.u, rho, out.ages_s)
 
-        loop = ControlLoop(shell, args.robot, core.hears, compute)
+        loop = ControlLoop(shell, args.robot, core.hears, core, compute)
         return loop.run()
     finally:
         if loop is not None:
-            diag = loop.diagnostics()
-            diag["waiting_ticks"] = core.waiting_steps
+            diag = {**loop.diagnostics(), **core.diagnostics()}
             shell.write_json(f"diag/{role_file(role)}.json", diag)
         shell.close()

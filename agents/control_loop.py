@@ -43,16 +43,21 @@ class StepResult:
     ages_s: dict[int, float] = field(default_factory=dict)
 
 
-Compute = Callable[[SensorSample, dict[int, SharedState]], StepResult]
+Compute = Callable[[int], StepResult]  # physics step of the control instant -> result
 
 
 class ControlLoop:
-    """Runs ``compute`` for robot ``robot`` (hearing from ``hears``) inside ``shell``."""
+    """Feeds robot ``robot``'s core (which hears from ``hears``) from the bus and runs it per tick.
 
-    def __init__(self, shell: ProcessShell, robot: int, hears: tuple[int, ...], compute: Compute):
+    ``core`` has ``receive_sensor(sample)`` and ``receive_share(share)``; ``compute(step)`` runs one
+    control step on it and returns a :class:`StepResult`.
+    """
+
+    def __init__(self, shell: ProcessShell, robot: int, hears: tuple[int, ...], core: Any, compute: Compute):
         self.shell = shell
         self.robot = robot
         self.hears = hears
+        self.core = core
         self.compute = compute
         self.sched = Schedule.of(shell.scenario)
         bus = shell.bus
@@ -64,8 +69,11 @@ class ControlLoop:
             bus.subscribe(bus.keys.share(j), "share", shell.inbox.handler(f"share:{j}"))
         if shell.clock == "lockstep":
             bus.subscribe(bus.keys.clock, "clock", shell.inbox.handler("clock"))
-        self.samples: dict[int, SensorSample] = {}
-        self.shares: dict[int, deque[SharedState]] = {j: deque(maxlen=_HISTORY) for j in hears}
+        # lockstep: raw messages wait here until the tick that may receive them
+        self.raw_samples: dict[int, SensorSample] = {}
+        self.raw_shares: dict[int, dict[int, SharedState]] = {j: {} for j in hears}
+        self.fed_share_step = {j: -1 for j in hears}
+        self.newest_sample_step = -1  # wall clock: the newest sample seen
         self.clock_steps: deque[int] = deque()
         self.ticks_done = 0
         self.ticks_skipped = 0  # wall clock: a newer sample was already there
@@ -74,40 +82,46 @@ class ControlLoop:
         self.compute_s: deque[float] = deque(maxlen=100_000)
 
     # ------------------------------------------------------------ inputs
-    def _take(self, items) -> None:
+    def _take(self, items, feed: bool) -> None:
+        """Sort received items; with ``feed`` (wall clock) hand them to the core at once."""
         for kind, _env, fields, _arrival in items:
+            if kind == "clock":
+                self.clock_steps.append(fields["step"])
+                continue
             if kind == "sensor":
                 if fields["robot"] != self.robot:
                     self.wrong_sender += 1
                     continue
-                self.samples[fields["step"]] = wire.sensor_from(fields)
-                if len(self.samples) > 64:
-                    for old in sorted(self.samples)[:32]:
-                        del self.samples[old]
-            elif kind == "clock":
-                self.clock_steps.append(fields["step"])
+                sample = wire.sensor_from(fields)
+                self.newest_sample_step = max(self.newest_sample_step, sample.step)
+                if feed:
+                    self.core.receive_sensor(sample)
+                else:
+                    self.raw_samples[sample.step] = sample
+                continue
+            j = int(kind.split(":")[1])
+            if fields["robot"] != j:
+                self.wrong_sender += 1
+                continue
+            share = wire.share_from(fields)
+            if feed:
+                self.core.receive_share(share)
             else:
-                j = int(kind.split(":")[1])
-                if fields["robot"] != j:
-                    self.wrong_sender += 1
-                    continue
-                self.shares[j].append(wire.share_from(fields))
+                self.raw_shares[j][share.step] = share
 
-    def _latest_shares(self, cutoff: int | None) -> dict[int, SharedState]:
-        """Per sender, the newest share with step <= cutoff (None: the newest received)."""
-        out = {}
-        for j, hist in self.shares.items():
-            best = None
-            for s in hist:
-                if (cutoff is None or s.step <= cutoff) and (best is None or s.step > best.step):
-                    best = s
-            if best is not None:
-                out[j] = best
-        return out
+    def _feed_until(self, step: int) -> None:
+        """Lockstep: give the core every sample taken at or before ``step`` and every share made before it,
+        in the order they were sent (the in-process simulation's order on each link)."""
+        for s in sorted(k for k in self.raw_samples if k <= step):
+            self.core.receive_sensor(self.raw_samples.pop(s))
+        for j, hist in self.raw_shares.items():
+            for s in sorted(k for k in hist if k < step):
+                self.core.receive_share(hist.pop(s))
+                self.fed_share_step[j] = max(self.fed_share_step[j], s)
 
-    def _run_step(self, k: int, sample: SensorSample, inputs: dict[int, SharedState]) -> None:
+    def _run_step(self, k: int, step: int) -> None:
         t0 = time.perf_counter()
-        res = self.compute(sample, inputs)
+        res = self.compute(step)
         self.compute_s.append(time.perf_counter() - t0)
         self.send_cmd("cmd", wire.command_fields(res.command, res.u))
         if self.sched.shares_at(k):
@@ -139,17 +153,19 @@ class ControlLoop:
                         f"{self.shell.role}: tick {k} (t = {sched.seconds(step):.3f} s) waited "
                         f"{timeout:g} s for: {', '.join(what)}"
                     )
-                self._take(self.shell.inbox.drain(min(left, 0.5)))
+                self._take(self.shell.inbox.drain(min(left, 0.5)), feed=False)
             while self.clock_steps and self.clock_steps[0] <= step:
                 self.clock_steps.popleft()
-            inputs = {} if want_share is None else self._latest_shares(want_share)
-            self._run_step(k, self.samples[want_sample], inputs)
+            self._feed_until(step)
+            self._run_step(k, step)
 
     def _missing(self, want_sample: int, want_share: int | None) -> list[str]:
-        missing = [] if want_sample in self.samples else [f"own sensor sample at step {want_sample}"]
+        """What tick's inputs have not arrived (raw: whether the network's faults let them through is
+        decided inside the core, deterministically)."""
+        missing = [] if self.newest_sample_step >= want_sample else [f"own sensor sample at step {want_sample}"]
         if want_share is not None:
-            for j, hist in self.shares.items():
-                if not any(s.step >= want_share for s in hist):
+            for j, hist in self.raw_shares.items():
+                if self.fed_share_step[j] < want_share and not any(s >= want_share for s in hist):
                     missing.append(f"share of robot {j} from step {want_share}")
         return missing
 
@@ -167,23 +183,21 @@ class ControlLoop:
                 log.warning("%s: run time over with %d of %d ticks done", self.shell.role, k_next, sched.ticks)
                 break
             if event_driven:
-                self._take(self.shell.inbox.drain(min(0.1, max(0.0, end_wall - now))))
-                due = [s for s in self.samples if s % sched.control_steps == 0 and s >= sched.tick_step(k_next)]
-                if not due:
-                    pass
-                else:
-                    newest = max(due)
+                # a control step runs on the arrival of the sample taken at a control instant
+                self._take(self.shell.inbox.drain(min(0.1, max(0.0, end_wall - now))), feed=True)
+                newest = self.newest_sample_step
+                if newest >= sched.tick_step(k_next):
                     k = newest // sched.control_steps
                     self.ticks_skipped += k - k_next
-                    self._run_step(k, self.samples[newest], self._latest_shares(None))
+                    self._run_step(k, sched.tick_step(k))
                     k_next = k + 1
             else:
                 tick_wall = t0 + k_next * h
-                self._take(self.shell.inbox.drain(max(0.0, tick_wall - now)))
-                if time.time() >= tick_wall and self.samples:
+                self._take(self.shell.inbox.drain(max(0.0, tick_wall - now)), feed=True)
+                if time.time() >= tick_wall:
                     k = max(k_next, int((time.time() - t0) / h))
                     self.ticks_skipped += k - k_next
-                    self._run_step(k, self.samples[max(self.samples)], self._latest_shares(None))
+                    self._run_step(k, sched.tick_step(k))
                     k_next = k + 1
             if time.time() >= next_diag:
                 self.send_diag("diag", {"role": self.shell.role, "body": self.diagnostics()})

@@ -98,6 +98,20 @@ class Graph:
         """kappa_i = d_i + b_i: the number of robots ``follower`` hears from."""
         return float(len(self.hears[self.followers.index(follower)]))
 
+    def hops_from_leader(self) -> dict[int, int]:
+        """Length of the shortest directed path from the leader to each follower (leader: 0)."""
+        hops = {self.leader: 0}
+        frontier = [self.leader]
+        while frontier:
+            nxt = []
+            for r in frontier:
+                for f in self.listeners(r):
+                    if f not in hops:
+                        hops[f] = hops[r] + 1
+                        nxt.append(f)
+            frontier = nxt
+        return hops
+
     def check_reachable(self, where: str) -> None:
         """Lemma 2 needs a directed path from the leader to every follower (L-bar + B-bar nonsingular)."""
         reached = {self.leader}

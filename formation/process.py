@@ -50,6 +50,7 @@ def add_process_options(p: argparse.ArgumentParser) -> None:
     p.add_argument("--controller", default=None, help="formation law (default: the scenario's)")
     p.add_argument("--duration", type=float, default=None, metavar="S")
     p.add_argument("--seed", type=int, default=None, metavar="N")
+    add_fault_options(p)
     p.add_argument("--namespace", default="default", help="run namespace: keys live under formation/<namespace>/")
     p.add_argument(
         "--clock",
@@ -85,6 +86,25 @@ def add_process_options(p: argparse.ArgumentParser) -> None:
         default=LOCKSTEP_TIMEOUT_S,
         metavar="S",
         help=f"lockstep: fail when an input is missing this long (default {LOCKSTEP_TIMEOUT_S:g} s)",
+    )
+
+
+def add_fault_options(p: argparse.ArgumentParser) -> None:
+    g = p.add_argument_group("network faults on every inter-robot link (more in the scenario's [network])")
+    g.add_argument("--latency-ms", type=float, default=None, metavar="MS", help="added delay of every share")
+    g.add_argument("--jitter-ms", type=float, default=None, metavar="MS", help="delay jitter (uniform +-MS)")
+    g.add_argument("--loss", type=float, default=None, metavar="P", help="probability a share is lost")
+
+
+def scenario_from_args(args: argparse.Namespace) -> Scenario:
+    """The scenario named by ``--scenario`` with the command line's overrides applied."""
+    return scenario_mod.load(args.scenario).with_overrides(
+        controller=getattr(args, "controller", None),
+        duration_s=getattr(args, "duration", None),
+        seed=getattr(args, "seed", None),
+        latency_ms=getattr(args, "latency_ms", None),
+        jitter_ms=getattr(args, "jitter_ms", None),
+        loss=getattr(args, "loss", None),
     )
 
 
@@ -133,9 +153,7 @@ class ProcessShell:
         self.role = role
         self.args = args
         # A bad scenario is rejected before any session opens.
-        self.scenario: Scenario = scenario_mod.load(args.scenario).with_overrides(
-            controller=args.controller, duration_s=args.duration, seed=args.seed
-        )
+        self.scenario: Scenario = scenario_from_args(args)
         self.clock = args.clock
         self.inbox = Inbox()
         self.stop_reason: str | None = None

@@ -42,12 +42,12 @@ class RunRecord:
         self.states.append(np.array(states, copy=True))
         self.errors.append(np.array(errors, copy=True))
 
-    def add_control(self, t: float, torques: list[np.ndarray], steps: list) -> None:
+    def add_control(self, t: float, torques: np.ndarray, steps: list) -> None:
         """One control tick: applied torques of every robot and each follower's FollowerStep."""
         self.t_control.append(t)
         self.torques.append(np.array(torques))
         zero = np.zeros(2)
-        self.u.append(np.array([s.law.u if s.law is not None else zero for s in steps]))
+        self.u.append(np.array([s.u for s in steps]))
         self.S.append(np.array([s.law.S if s.law is not None else zero for s in steps]))
         self.rho.append(np.array([s.law.rho if s.law is not None else zero for s in steps]))
 

@@ -10,6 +10,8 @@ a complete file)::
     [[followers]]    id, initial_pose, offset_m, hears, optional parameter overrides
     [gains.<law>]    gains of each formation law (defaults if absent)
     [plant]          command_timeout_ms
+    [agent]          what a follower does with old or missing data (AgentSettings)
+    [network]        injected faults per channel and link, scheduled outages (formation.faults)
 
 Unknown keys, missing required keys, wrong types and impossible values are rejected with a
 :class:`~formation.config.ScenarioError` naming the file, the key and the value.
@@ -28,6 +30,7 @@ from typing import Any
 
 from .config import ScenarioError, as_table, coerce, fail, from_table, require
 from .controllers import LAWS
+from .faults import NetworkSpec, parse_network
 from .graph import Graph
 from .reference import SinusoidReference, TrackingGains
 from .robot import RobotParams
@@ -81,6 +84,46 @@ class PlantSettings:
         require(self.command_timeout_ms > 0, where, "command_timeout_ms", self.command_timeout_ms, "must be > 0")
 
 
+STALE_POLICIES = ("hold", "extrapolate", "absent")
+
+
+@dataclass(frozen=True)
+class AgentSettings:
+    """How a follower treats the age of its inputs (each input's age is known from its time stamp).
+
+    ``stale_policy`` for a neighbour's message older than ``stale_after_ms``: ``"hold"`` uses it as
+    it is, ``"extrapolate"`` predicts it to now with the neighbour's shared velocity and acceleration
+    (``z + a v + a^2 u / 2``), ``"absent"`` leaves that neighbour out of the formation error. Past
+    ``max_age_ms`` an input is never used. A follower with no usable path to the leader brings its
+    robot to a controlled stop (deceleration at most ``stop_decel_mps2``) and resumes when data returns.
+    """
+
+    stale_policy: str = "hold"
+    stale_after_ms: float = 50.0
+    max_age_ms: float = 500.0
+    stop_decel_mps2: float = 1.0
+    stop_gain_per_s: float = 4.0  # braking law u = -gain * v, saturated at stop_decel_mps2
+
+    def check(self, where: str) -> None:
+        require(
+            self.stale_policy in STALE_POLICIES,
+            where,
+            "stale_policy",
+            self.stale_policy,
+            f"unknown policy (known: {', '.join(STALE_POLICIES)})",
+        )
+        require(self.stale_after_ms > 0, where, "stale_after_ms", self.stale_after_ms, "must be > 0")
+        require(
+            self.max_age_ms >= self.stale_after_ms,
+            where,
+            "max_age_ms",
+            self.max_age_ms,
+            f"must be >= stale_after_ms = {self.stale_after_ms}",
+        )
+        require(self.stop_decel_mps2 > 0, where, "stop_decel_mps2", self.stop_decel_mps2, "must be > 0")
+        require(self.stop_gain_per_s > 0, where, "stop_gain_per_s", self.stop_gain_per_s, "must be > 0")
+
+
 @dataclass(frozen=True)
 class LeaderSpec:
     id: int
@@ -115,6 +158,8 @@ class Scenario:
     followers: tuple[FollowerSpec, ...]
     gains: dict[str, Any]
     plant: PlantSettings = field(default_factory=PlantSettings)
+    agent: AgentSettings = field(default_factory=AgentSettings)
+    network: NetworkSpec = field(default_factory=NetworkSpec)
 
     @property
     def graph(self) -> Graph:
@@ -142,10 +187,26 @@ class Scenario:
         return int(round(self.duration_s * self.rates.control_hz))
 
     def with_overrides(
-        self, controller: str | None = None, duration_s: float | None = None, seed: int | None = None
+        self,
+        controller: str | None = None,
+        duration_s: float | None = None,
+        seed: int | None = None,
+        latency_ms: float | None = None,
+        jitter_ms: float | None = None,
+        loss: float | None = None,
     ) -> Scenario:
-        """The same scenario with command-line overrides applied (and checked)."""
+        """The same scenario with command-line overrides applied (and checked).
+
+        ``latency_ms``, ``jitter_ms`` and ``loss`` apply to every inter-robot (share) link.
+        """
         changes: dict[str, Any] = {}
+        if latency_ms is not None or jitter_ms is not None or loss is not None:
+            for key, value in (("--latency-ms", latency_ms), ("--jitter-ms", jitter_ms)):
+                require(value is None or (math.isfinite(value) and value >= 0), key, "", value, "must be >= 0")
+            require(loss is None or 0.0 <= loss <= 1.0, "--loss", "", loss, "a probability must be in [0, 1]")
+            changes["network"] = self.network.with_share_overrides(
+                latency_ms=latency_ms, jitter_ms=jitter_ms, loss=loss
+            )
         if controller is not None:
             if controller not in LAWS:
                 raise ScenarioError(f"--controller {controller!r}: unknown law (known: {', '.join(LAWS)})")
@@ -222,6 +283,8 @@ def parse(data: dict, source: str) -> Scenario:
         "followers",
         "gains",
         "plant",
+        "agent",
+        "network",
     )
     _check_keys(data, top, source)
     name = coerce(str, _required(data, "name", source), source, "name")
@@ -290,8 +353,24 @@ def parse(data: dict, source: str) -> Scenario:
     gt = _check_keys(data.get("gains", {}), tuple(LAWS), f"{source}: gains")
     gains = {law: from_table(cls, gt.get(law, {}), f"{source}: gains.{law}") for law, (cls, _) in LAWS.items()}
     plant = from_table(PlantSettings, data.get("plant", {}), f"{source}: plant")
+    agent = from_table(AgentSettings, data.get("agent", {}), f"{source}: agent")
+    robot_ids = (*(f.id for f in followers), leader.id)
+    network = parse_network(data.get("network", {}), f"{source}: network", robot_ids)
     return Scenario(
-        name, description, source, duration, seed, controller, rates, robot, leader, tuple(followers), gains, plant
+        name,
+        description,
+        source,
+        duration,
+        seed,
+        controller,
+        rates,
+        robot,
+        leader,
+        tuple(followers),
+        gains,
+        plant,
+        agent,
+        network,
     )
 
 
@@ -356,6 +435,7 @@ def dump_toml(s: Scenario) -> str:
     )
     out += [""] + _toml_table("rates", as_table(s.rates))
     out += [""] + _toml_table("plant", as_table(s.plant))
+    out += [""] + _toml_table("agent", as_table(s.agent))
     out += ["", "# parameters every robot shares; a [leader] or [[followers]] table may override any of them"]
     out += _toml_table("robot", as_table(s.robot))
 
@@ -382,4 +462,11 @@ def dump_toml(s: Scenario) -> str:
         )
     for law, gains in s.gains.items():
         out += [""] + _toml_table(f"gains.{law}", as_table(gains))
+    net = s.network.as_table()
+    out += ["", "# injected network faults (all zero: none)"]
+    for channel in ("sensor", "actuation", "share"):
+        out += _toml_table(f"network.{channel}", net[channel])
+    for section in ("links", "outages"):
+        for row in net[section]:
+            out += ["", f"[[network.{section}]]"] + _toml_table("", row)
     return "\n".join(out) + "\n"

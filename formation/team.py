@@ -1,25 +1,32 @@
 """The three kinds of participant of a run, as plain objects that exchange messages.
 
-- :class:`PlantCore`: the robots' hardware (dynamics, disturbances, torque limits). Knows nothing of
-  graphs or controllers.
-- :class:`FollowerCore`: one follower's on-board computer: its own sensor sample and the shared
+- :class:`PlantCore`: the robots' hardware (dynamics, disturbances, torque limits, the command
+  watchdog). Knows nothing of graphs or controllers.
+- :class:`FollowerCore`: one follower's on-board computer: its own sensor samples and the shared
   states of the robots it hears from in, wheel torques and its own shared state out.
 - :class:`LeaderCore`: drives the leader robot along its reference and shares its state and u_n.
 
-The in-process simulation wires these together directly; the networked processes wire the very
-same objects through Zenoh. Identical inputs give bit-identical outputs, which is what makes a
-lockstep run over the network equal to the in-process simulation.
+Each participant *receives* messages as they arrive (``receive_*``) and acts at its own instants
+(``step``). Network faults are injected inside the receiver, where a message is received: every
+participant owns a :class:`~formation.faults.FaultInjector` that decides when (and whether) a
+received message becomes visible. The in-process simulation wires these objects together directly;
+the networked processes feed them the very same messages from Zenoh. Identical inputs in the same
+per-link order give bit-identical outputs, which is what makes a lockstep run over the network
+equal to the in-process simulation.
 """
 
 from __future__ import annotations
 
+import math
 from dataclasses import dataclass, field
+from typing import Any
 
 import numpy as np
 
 from .controllers import LawOutput, make_law
+from .faults import FaultInjector
 from .formation_error import local_formation_error
-from .messages import SensorSample, SharedState, WheelCommand
+from .messages import NO_PATH, NO_STATE, SensorSample, SharedState, WheelCommand
 from .reference import leader_acceleration
 from .robot import ParamArrays, head_velocity, rk4_step, torques_for_acceleration
 from .scenario import Scenario
@@ -27,13 +34,23 @@ from .scenario import Scenario
 VELOCITY_LOOP_GAIN = 50.0  # rad/s: bandwidth of the emulated motor controller for velocity commands
 _DISTURBANCE_BLOCK = 1024  # physics steps of disturbance drawn at once (per robot)
 _ZERO2 = np.zeros(2)
+# Nominal message sizes (bytes) for the fault model's rate limit; fixed so that the in-process
+# simulation and the networked run see the same serialisation times.
+SIZE_BYTES = {"sensor": 120, "actuation": 110, "share": 200}
+
+
+def _event(events: list[dict[str, Any]], t_s: float, robot: int, kind: str, text: str) -> None:
+    events.append({"t_s": t_s, "robot": robot, "kind": kind, "text": text})
 
 
 class PlantCore:
     """Fixed-step physics for some or all robots of a scenario.
 
     Each robot's disturbance comes from its own generator seeded with (scenario seed, robot id), so
-    a plant emulating a subset of the robots produces the same trajectories for them.
+    a plant emulating a subset of the robots produces the same trajectories for them. Commands go
+    through :meth:`receive_command` (faults of the actuation channel apply there) and are held
+    (zero-order hold); a robot whose last command is older than ``command_timeout_ms`` of simulated
+    time gets zero torques until the next one (the watchdog, the last line of defence).
     """
 
     def __init__(self, scenario: Scenario, robots: tuple[int, ...] | None = None):
@@ -44,6 +61,7 @@ class PlantCore:
                 raise ValueError(f"robot {r} is not in scenario {scenario.name!r} (robots: {scenario.robot_ids})")
         params = [scenario.params(r) for r in self.robots]
         self.params = ParamArrays.stack(params)
+        self.physics_hz = scenario.rates.physics_hz
         self.h = 1.0 / scenario.rates.physics_hz
         self.states = np.array([[*scenario.initial_pose(r), 0.0, 0.0] for r in self.robots], dtype=float)
         self.tau = np.zeros((len(self.robots), 2))
@@ -54,12 +72,55 @@ class PlantCore:
         self.step = 0
         self._row = {r: k for k, r in enumerate(self.robots)}
         self._velocity_targets: dict[int, tuple[float, float]] = {}  # row -> (v_mps, omega_radps)
+        self.injector = FaultInjector(scenario.network, scenario.seed)
+        self.watchdog_steps = max(1, int(round(scenario.plant.command_timeout_ms / 1000.0 * scenario.rates.physics_hz)))
+        self.last_command_step = np.zeros(len(self.robots), dtype=np.int64)
+        self.last_applied = np.full(len(self.robots), -1, dtype=np.int64)  # step of the sample answered
+        self.zeroed = np.zeros(len(self.robots), dtype=bool)
+        self.watchdog_trips = {r: 0 for r in self.robots}
+        self.commands_applied = {r: 0 for r in self.robots}
+        self.commands_stale = {r: 0 for r in self.robots}
+        self.events: list[dict[str, Any]] = []
+        self.on_apply = None  # optional callback(robot, command) after a command takes effect
 
     def _refill(self) -> None:
         block = np.empty((_DISTURBANCE_BLOCK, len(self.robots), 3))
         for k, (rng, b) in enumerate(zip(self._rngs, self._bounds)):
             block[:, k, :] = rng.uniform(-b, b, size=(_DISTURBANCE_BLOCK, 3))
         self._block, self._block_pos = block, 0
+
+    # ------------------------------------------------------------ commands
+    def receive_command(self, cmd: WheelCommand) -> None:
+        """A command arrived from robot ``cmd.robot``'s controller (it takes effect when delivered)."""
+        if cmd.robot not in self._row:
+            raise ValueError(f"robot {cmd.robot} is not emulated here")
+        if self.injector.null:
+            self._apply(cmd)
+            return
+        self.injector.receive("actuation", cmd.robot, cmd.robot, cmd.t_s, cmd, SIZE_BYTES["actuation"])
+        self._deliver()
+
+    def _deliver(self) -> None:
+        for _, _, cmd in self.injector.due(self.t_s):
+            self._apply(cmd)
+
+    def _apply(self, cmd: WheelCommand) -> None:
+        k = self._row[cmd.robot]
+        if cmd.step <= self.last_applied[k]:
+            self.commands_stale[cmd.robot] += 1  # an older command overtaken by a newer one
+            return
+        self.last_applied[k] = cmd.step
+        if cmd.mode == "velocity":
+            self._velocity_targets[k] = (float(cmd.velocity[0]), float(cmd.velocity[1]))
+        else:
+            self.set_torques(cmd.robot, cmd.tau)
+        self.last_command_step[k] = self.step
+        self.commands_applied[cmd.robot] += 1
+        if self.zeroed[k]:
+            self.zeroed[k] = False
+            _event(self.events, self.t_s, cmd.robot, "watchdog_clear", f"robot {cmd.robot}: commands resumed")
+        if self.on_apply is not None:
+            self.on_apply(cmd.robot, cmd)
 
     def set_torques(self, robot: int, tau: np.ndarray) -> np.ndarray:
         """Hold ``tau`` (N m) on ``robot`` from now on, saturated at its limit; returns what is applied."""
@@ -90,9 +151,30 @@ class PlantCore:
             limit = p.max_torque_Nm[k]
             self.tau[k] = np.minimum(np.maximum([0.5 * (total + diff), 0.5 * (total - diff)], -limit), limit)
 
+    def _watchdog(self) -> None:
+        late = (self.step - self.last_command_step > self.watchdog_steps) & ~self.zeroed
+        if late.any():
+            for k in np.nonzero(late)[0]:
+                r = self.robots[k]
+                self.set_torques(r, np.zeros(2))
+                self.zeroed[k] = True
+                self.watchdog_trips[r] += 1
+                age_ms = (self.step - self.last_command_step[k]) * self.h * 1000.0
+                _event(
+                    self.events,
+                    self.t_s,
+                    r,
+                    "watchdog",
+                    f"watchdog: robot {r} had no command for {age_ms:.0f} ms; torques zeroed",
+                )
+
+    # ------------------------------------------------------------ physics
     def advance(self, n_steps: int) -> None:
-        """Integrate ``n_steps`` physics steps with the held torques."""
+        """Integrate ``n_steps`` physics steps with the held commands."""
         for _ in range(n_steps):
+            if self.injector.pending:
+                self._deliver()
+            self._watchdog()
             if self._velocity_targets:
                 self._velocity_torques()
             if self._block_pos == self._block.shape[0]:
@@ -104,11 +186,22 @@ class PlantCore:
 
     @property
     def t_s(self) -> float:
-        return self.step * self.h
+        # step / rate, never step * h: every participant computes instants this way, so the fault
+        # model compares equal times exactly (350 * 0.001 != 350 / 1000 in floating point).
+        return self.step / self.physics_hz
 
     def sample(self, robot: int) -> SensorSample:
         """The robot's state now, as its sensors report it (exact: no sensor noise is modelled)."""
         return SensorSample(robot, self.step, self.t_s, self.states[self._row[robot]].copy())
+
+    def diagnostics(self) -> dict[str, Any]:
+        return {
+            "commands_applied": {str(r): n for r, n in self.commands_applied.items()},
+            "commands_stale": {str(r): n for r, n in self.commands_stale.items()},
+            "watchdog_trips": {str(r): n for r, n in self.watchdog_trips.items()},
+            "links": self.injector.counters(),
+            "events": self.events[-200:],
+        }
 
 
 @dataclass
@@ -117,73 +210,209 @@ class FollowerStep:
 
     command: WheelCommand
     share: SharedState
-    law: LawOutput | None  # None while the follower still waits for its first inputs
+    law: LawOutput | None  # None while waiting for data or stopped
     e: np.ndarray
     ages_s: dict[int, float] = field(default_factory=dict)  # age of each input used, s
+    u: np.ndarray = field(default_factory=lambda: np.zeros(2))  # head acceleration commanded, m/s^2
 
 
-class FollowerCore:
+class _Receiver:
+    """Sensor samples and shares as a participant sees them, after the network's faults."""
+
+    def __init__(self, scenario: Scenario, robot: int):
+        self.robot = robot
+        self.physics_hz = scenario.rates.physics_hz
+        self.injector = FaultInjector(scenario.network, scenario.seed)
+        self.sample: SensorSample | None = None
+        self.inputs: dict[int, SharedState] = {}
+        self.out_of_order = 0  # delivered after a newer one from the same sender (kept the newer)
+        self.events: list[dict[str, Any]] = []
+
+    def receive_sensor(self, sample: SensorSample) -> None:
+        self.injector.receive("sensor", self.robot, self.robot, sample.t_s, sample, SIZE_BYTES["sensor"])
+
+    def receive_share(self, share: SharedState) -> None:
+        # sent when it was made (``step``); its content may be older (``t_s``, the sample's instant)
+        sent = share.step / self.physics_hz
+        self.injector.receive("share", share.robot, self.robot, sent, share, SIZE_BYTES["share"])
+
+    def _deliver(self, now_s: float) -> None:
+        for channel, sender, msg in self.injector.due(now_s):
+            if channel == "sensor":
+                if self.sample is None or msg.step > self.sample.step:
+                    self.sample = msg
+                else:
+                    self.out_of_order += 1
+            elif msg.hops != NO_STATE:
+                held = self.inputs.get(sender)
+                if held is None or msg.step > held.step:
+                    self.inputs[sender] = msg
+                else:
+                    self.out_of_order += 1
+
+
+class FollowerCore(_Receiver):
     """The controller of follower ``robot``, using only what that robot may know."""
 
     def __init__(self, scenario: Scenario, robot: int, controller: str | None = None):
+        super().__init__(scenario, robot)
         self.scenario = scenario
-        self.robot = robot
         spec = scenario.follower(robot)
         g = scenario.graph
         self.hears = spec.hears
         self.leader = scenario.leader.id
-        self.pinned = g.pinned(robot)
-        self.neighbours = g.neighbours(robot)
+        self.neighbour_offsets = {j: np.array(scenario.follower(j).offset_m) for j in g.neighbours(robot)}
         self.offset = np.array(spec.offset_m)
-        self.neighbour_offsets = {j: np.array(scenario.follower(j).offset_m) for j in self.neighbours}
         self.params = spec.params
+        self.settings = scenario.agent
         name = controller or scenario.controller
         self.h = 1.0 / scenario.rates.control_hz
         self.law = make_law(name, scenario.gains[name], g.kappa(robot), self.h)
-        self.waiting_steps = 0  # control steps spent without a message from every robot heard
+        self.started = False  # first step with a path to the leader done
+        self.graph_hops = g.hops_from_leader()[robot]
+        self.stopped = False
+        self.waiting_steps = 0  # steps before the first path to the leader
+        self.stopped_steps = 0
+        self.safe_stops = 0
+        self.stale_used = {j: 0 for j in self.hears}
+        self.unused = {j: 0 for j in self.hears}  # too old (or stale under "absent")
 
-    def step(self, sample: SensorSample, inputs: dict[int, SharedState]) -> FollowerStep:
-        """One control step from the own sensor sample and the latest shared state of each robot heard."""
+    def _usable(self, now_s: float) -> dict[int, tuple[SharedState, float]]:
+        """Inputs this step may use, each with its age (s), after the staleness rules."""
+        s = self.settings
+        out = {}
+        for j in self.hears:
+            share = self.inputs.get(j)
+            if share is None:
+                continue
+            age = now_s - share.t_s
+            if age * 1000.0 > s.max_age_ms:
+                self.unused[j] += 1
+                continue
+            if age * 1000.0 > s.stale_after_ms:
+                if s.stale_policy == "absent":
+                    self.unused[j] += 1
+                    continue
+                self.stale_used[j] += 1
+            out[j] = (share, age)
+        return out
+
+    def _view(self, share: SharedState, age: float) -> tuple[np.ndarray, np.ndarray]:
+        """(z_j, v_j) as used now: as received, or extrapolated over its age."""
+        if self.settings.stale_policy == "extrapolate" and age > 0:
+            return share.z + age * share.vel + (0.5 * age * age) * share.u, share.vel + age * share.u
+        return share.z, share.vel
+
+    def step(self, step: int) -> FollowerStep:
+        """One control step at physics step ``step``, from what has been delivered by then."""
+        now = step / self.physics_hz
+        self._deliver(now)
+        sample = self.sample
+        if sample is None:  # not one sensor sample yet: nothing is known, command nothing
+            self.waiting_steps += 1
+            command = WheelCommand(self.robot, step, now, np.zeros(2))
+            share = SharedState(self.robot, step, now, _ZERO2, _ZERO2, _ZERO2, _ZERO2, NO_STATE)
+            return FollowerStep(command, share, None, np.zeros(2))
         state = sample.state
         z = state[:2].copy()
         v = head_velocity(state, self.params.head_offset_m)
-        if any(j not in inputs for j in self.hears):
-            # No formation error is defined without every neighbour: hold still and wait.
-            self.waiting_steps += 1
-            command = WheelCommand(self.robot, sample.step, sample.t_s, np.zeros(2))
-            share = SharedState(self.robot, sample.step, sample.t_s, z, v, _ZERO2.copy(), _ZERO2.copy())
-            return FollowerStep(command, share, None, np.zeros(2))
-        nbrs = [(inputs[j].z, inputs[j].vel, self.neighbour_offsets[j]) for j in self.neighbours]
-        lead = (inputs[self.leader].z, inputs[self.leader].vel) if self.pinned else None
-        e, edot = local_formation_error(z, v, self.offset, nbrs, lead)
+        usable = self._usable(now)
+        hops = [share.hops for share, _ in usable.values() if share.hops >= 0]
+        if not hops:
+            return self._brake(step, now, sample, z, v, usable)
+        if self.stopped:
+            self.stopped = False
+            _event(self.events, now, self.robot, "resume", f"robot {self.robot}: path to the leader back, resuming")
+        self.started = True
+        nbrs = []
+        lead = None
         coupling = np.zeros(2)
         abs_s = np.zeros(2)
-        for j in self.hears:
-            coupling += inputs[j].u
-            if j != self.leader:
-                abs_s += np.abs(inputs[j].S)
+        for j, (share, age) in usable.items():
+            zj, vj = self._view(share, age)
+            coupling += share.u
+            if j == self.leader:
+                lead = (zj, vj)
+            else:
+                nbrs.append((zj, vj, self.neighbour_offsets[j]))
+                abs_s += np.abs(share.S)
+        e, edot = local_formation_error(z, v, self.offset, nbrs, lead)
+        self.law.kappa = float(len(usable))  # kappa_i = d_i + b_i over the inputs actually used
         out = self.law.step(e, edot, coupling, abs_s)
         tau = torques_for_acceleration(state, out.u, self.params)
-        command = WheelCommand(self.robot, sample.step, sample.t_s, tau)
-        share = SharedState(self.robot, sample.step, sample.t_s, z, v, out.u_shared, out.S)
-        ages = {j: sample.t_s - inputs[j].t_s for j in self.hears}
-        return FollowerStep(command, share, out, e, ages)
+        command = WheelCommand(self.robot, step, now, tau)
+        share = SharedState(self.robot, step, sample.t_s, z, v, out.u_shared, out.S, 1 + min(hops))
+        ages = {j: age for j, (_, age) in usable.items()}
+        return FollowerStep(command, share, out, e, ages, out.u)
+
+    def _brake(self, step, now, sample, z, v, usable) -> FollowerStep:
+        """No usable path to the leader: bring the robot to a controlled stop (u = -k v, |u| capped)."""
+        s = self.settings
+        if self.started and not self.stopped:
+            self.stopped = True
+            self.safe_stops += 1
+            _event(
+                self.events,
+                now,
+                self.robot,
+                "safe_stop",
+                f"robot {self.robot}: no usable path to the leader; controlled stop",
+            )
+        if self.started:
+            self.stopped_steps += 1
+        else:
+            self.waiting_steps += 1
+        u = -s.stop_gain_per_s * v
+        norm = math.hypot(u[0], u[1])
+        if norm > s.stop_decel_mps2:
+            u = u * (s.stop_decel_mps2 / norm)
+        tau = torques_for_acceleration(sample.state, u, self.params)
+        command = WheelCommand(self.robot, step, now, tau)
+        # Before its first control step a follower announces its distance in the graph, so the team
+        # starts together instead of one hop at a time; once started, no path means NO_PATH.
+        hops = NO_PATH if self.started else self.graph_hops
+        share = SharedState(self.robot, step, sample.t_s, z, v, u, _ZERO2, hops)
+        ages = {j: age for j, (_, age) in usable.items()}
+        return FollowerStep(command, share, None, np.zeros(2), ages, u)
+
+    def diagnostics(self) -> dict[str, Any]:
+        return {
+            "waiting_steps": self.waiting_steps,
+            "stopped_steps": self.stopped_steps,
+            "safe_stops": self.safe_stops,
+            "stale_used": {str(j): n for j, n in self.stale_used.items()},
+            "unused_inputs": {str(j): n for j, n in self.unused.items()},
+            "out_of_order": self.out_of_order,
+            "links": self.injector.counters(),
+            "events": self.events[-200:],
+        }
 
 
-class LeaderCore:
+class LeaderCore(_Receiver):
     """Drives the leader robot along its reference; shares its state and commanded acceleration u_n."""
 
     def __init__(self, scenario: Scenario):
+        super().__init__(scenario, scenario.leader.id)
         self.spec = scenario.leader
-        self.robot = self.spec.id
         self.start = np.array(self.spec.initial_pose[:2])
 
-    def step(self, sample: SensorSample) -> tuple[WheelCommand, SharedState, np.ndarray]:
-        state = sample.state
+    def step(self, step: int) -> tuple[WheelCommand, SharedState, np.ndarray]:
+        now = step / self.physics_hz
+        self._deliver(now)
+        if self.sample is None:
+            return (
+                WheelCommand(self.robot, step, now, np.zeros(2)),
+                SharedState(self.robot, step, now, _ZERO2, _ZERO2, _ZERO2, _ZERO2, NO_STATE),
+                np.zeros(2),
+            )
+        state = self.sample.state
         z = state[:2].copy()
         v = head_velocity(state, self.spec.params.head_offset_m)
-        u = leader_acceleration(sample.t_s, z, v, self.start, self.spec.reference, self.spec.tracking)
+        # The reference is a function of time: the leader evaluates it at the sample's instant.
+        u = leader_acceleration(self.sample.t_s, z, v, self.start, self.spec.reference, self.spec.tracking)
         tau = torques_for_acceleration(state, u, self.spec.params)
-        command = WheelCommand(self.robot, sample.step, sample.t_s, tau)
-        share = SharedState(self.robot, sample.step, sample.t_s, z, v, u, _ZERO2.copy())
-        return command, share, u
+        share = SharedState(self.robot, step, self.sample.t_s, z, v, u, _ZERO2, 0)
+        return WheelCommand(self.robot, step, now, tau), share, u
+
+    def diagnostics(self) -> dict[str, Any]:
+        return {"out_of_order": self.out_of_order, "links": self.injector.counters()}

@@ -48,6 +48,7 @@ SCHEMAS: dict[str, dict[str, Any]] = {
         "u": ("vec", 2),
         "S": ("vec", 2),
         "rho": ("vec", 2),
+        "hops": "int",
     },
     "clock": {"step": "int", "t_s": "float"},
     "start": {"t0_wall_s": "float", "clock": "str", "roles": "strs"},
@@ -165,12 +166,20 @@ def share_fields(s: SharedState, rho: np.ndarray | None = None) -> dict[str, Any
         "u": s.u.tolist(),
         "S": s.S.tolist(),
         "rho": [0.0, 0.0] if rho is None else rho.tolist(),
+        "hops": s.hops,
     }
 
 
 def share_from(f: dict[str, Any]) -> SharedState:
     return SharedState(
-        f["robot"], f["step"], f["t_s"], np.array(f["z"]), np.array(f["vel"]), np.array(f["u"]), np.array(f["S"])
+        f["robot"],
+        f["step"],
+        f["t_s"],
+        np.array(f["z"]),
+        np.array(f["vel"]),
+        np.array(f["u"]),
+        np.array(f["S"]),
+        f["hops"],
     )
 
 
@@ -182,6 +191,6 @@ def command_fields(c: WheelCommand, u: np.ndarray | None = None) -> dict[str, An
 
 
 def command_from(f: dict[str, Any]) -> WheelCommand:
-    if f["mode"] != "torque":
-        raise WireError("bad_type", "a velocity command has no wheel torques")
+    if f["mode"] == "velocity":
+        return WheelCommand(f["robot"], f["step"], f["t_s"], np.zeros(2), "velocity", (f["v_mps"], f["omega_radps"]))
     return WheelCommand(f["robot"], f["step"], f["t_s"], np.array(f["tau"]))

@@ -24,13 +24,13 @@ def main(args: argparse.Namespace) -> int:
     try:
         core = LeaderCore(shell.scenario)
 
-        def compute(sample, inputs):
-            command, share, u = core.step(sample)
+        def compute(step: int) -> StepResult:
+            command, share, u = core.step(step)
             return StepResult(command, share, u, np.zeros(2))
 
-        loop = ControlLoop(shell, core.robot, (), compute)
+        loop = ControlLoop(shell, core.robot, (), core, compute)
         return loop.run()
     finally:
         if loop is not None:
-            shell.write_json(f"diag/{role_file(role)}.json", loop.diagnostics())
+            shell.write_json(f"diag/{role_file(role)}.json", {**loop.diagnostics(), **core.diagnostics()})
         shell.close()

@@ -43,32 +43,25 @@ class PlantProcess:
         self.shell = shell
         s = shell.scenario
         self.core = PlantCore(s, robots)
+        self.core.on_apply = self._on_apply
         self.robots = self.core.robots
         self.sched = Schedule.of(s)
         self.ground_truth_path = ground_truth
-        self.timeout_s = s.plant.command_timeout_ms / 1000.0
         bus = shell.bus
         self.send_sensor = {r: bus.publisher(bus.keys.sensor(r)) for r in self.robots}
         self.send_clock = bus.publisher(bus.keys.clock)
         self.send_diag = bus.publisher(bus.keys.diag(shell.role), realtime=False)
         for r in self.robots:
             bus.subscribe(bus.keys.cmd(r), "cmd", shell.inbox.handler(f"cmd:{r}"))
-        # bookkeeping
         self.gt_t: list[float] = []
         self.gt_states: list[np.ndarray] = []
         self.published_wall: dict[int, float] = {}  # sensor step -> wall time it went out
         self.loop_latency_ms: deque[float] = deque(maxlen=200_000)
         self.lateness_ms: deque[float] = deque(maxlen=200_000)
         self.overruns = 0
-        self.commands = {r: 0 for r in self.robots}
-        self.commands_stale = {r: 0 for r in self.robots}  # older than the one already applied
         self.commands_wrong_robot = 0
-        self.watchdog_trips = {r: 0 for r in self.robots}
-        self.last_applied_step = {r: -1 for r in self.robots}
-        self.last_command_wall = {r: 0.0 for r in self.robots}
-        self.zeroed = {r: True for r in self.robots}
         self.samples_published = 0
-        self.events: list[str] = []
+        self._events_logged = 0
 
     # ------------------------------------------------------------ shared pieces
     def _publish_samples(self) -> None:
@@ -84,33 +77,25 @@ class PlantProcess:
             self.gt_t.append(self.core.t_s)
             self.gt_states.append(self.core.states.copy())
 
-    def _apply(self, robot: int, fields: dict[str, Any], arrival_wall: float) -> bool:
-        """Apply one command; False if it was stale or for another robot."""
+    def _receive(self, kind: str, fields: dict[str, Any]) -> int | None:
+        """Hand a command message to the core; returns its robot (None when it was for another robot)."""
+        robot = int(kind.split(":")[1])
         if fields["robot"] != robot:
             self.commands_wrong_robot += 1
-            return False
-        step = fields["step"]
-        if step <= self.last_applied_step[robot]:
-            self.commands_stale[robot] += 1
-            return False
-        self.last_applied_step[robot] = step
-        self.commands[robot] += 1
-        if fields["mode"] == "torque":
-            self.core.set_torques(robot, np.array(fields["tau"]))
-        else:
-            self.core.set_velocity(robot, fields["v_mps"], fields["omega_radps"])
-        self.last_command_wall[robot] = arrival_wall
-        if self.zeroed[robot] and self.watchdog_trips[robot]:
-            self._event(f"robot {robot}: commands resumed at t = {self.core.t_s:.3f} s")
-        self.zeroed[robot] = False
-        sent = self.published_wall.get(step)
-        if sent is not None:
-            self.loop_latency_ms.append((time.time() - sent) * 1000.0)
-        return True
+            return None
+        self.core.receive_command(wire.command_from(fields))
+        return robot
 
-    def _event(self, text: str) -> None:
-        self.events.append(text)
-        log.warning(text)
+    def _on_apply(self, robot: int, cmd: Any) -> None:
+        # loop latency: the sample a command answers went out -> the command takes effect here (wall)
+        sent = self.published_wall.get(cmd.step)
+        if sent is not None and self.shell.clock == "wall":
+            self.loop_latency_ms.append((time.time() - sent) * 1000.0)
+
+    def _log_events(self) -> None:
+        for ev in self.core.events[self._events_logged :]:
+            log.warning("t = %.3f s: %s", ev["t_s"], ev["text"])
+        self._events_logged = len(self.core.events)
 
     def diagnostics(self, elapsed_wall: float | None = None) -> dict[str, Any]:
         lat = self.lateness_ms
@@ -129,12 +114,9 @@ class PlantProcess:
             "loop_latency_ms_p50": _percentile(loop, 50),
             "loop_latency_ms_p99": _percentile(loop, 99),
             "loop_latency_ms_max": max(loop) if loop else None,
-            "commands_applied": {str(r): n for r, n in self.commands.items()},
-            "commands_stale": {str(r): n for r, n in self.commands_stale.items()},
             "commands_wrong_robot": self.commands_wrong_robot,
-            "watchdog_trips": {str(r): n for r, n in self.watchdog_trips.items()},
             "rejected": dict(self.shell.bus.rejected),
-            "events": self.events[-50:],
+            **self.core.diagnostics(),
         }
 
     # ------------------------------------------------------------ lockstep
@@ -143,25 +125,22 @@ class PlantProcess:
             raise SystemExit("lockstep needs one plant emulating every robot (it owns the clock); drop --robots")
         sched, core = self.sched, self.core
         next_sensor = next_control = 0
-        pending: dict[int, dict[str, Any]] = {}
         while core.step < sched.total_steps and not self.shell.stopping:
             if core.step == next_sensor:
                 self._publish_samples()
                 next_sensor += sched.sensor_steps
             if core.step == next_control:
                 self.send_clock("clock", {"step": core.step, "t_s": core.t_s})
-                self._wait_commands(core.step, pending)
+                self._wait_commands(core.step)
                 next_control += sched.control_steps
             core.advance(min(next_sensor, next_control, sched.total_steps) - core.step)
+            self._log_events()
 
-    def _wait_commands(self, step: int, pending: dict[int, dict[str, Any]]) -> None:
-        """Block until every robot's command for ``step`` arrived; apply them."""
+    def _wait_commands(self, step: int) -> None:
+        """Block until every robot's command made at ``step`` arrived, and give them to the core
+        (which applies them, or delays or drops them if the actuation channel has faults)."""
         deadline = time.monotonic() + self.shell.args.lockstep_timeout
         missing = set(self.robots)
-        for r in list(missing):
-            if r in pending and pending[r]["step"] == step:
-                self._apply(r, pending.pop(r), time.time())
-                missing.discard(r)
         while missing:
             if self.shell.stopping:
                 return
@@ -171,23 +150,16 @@ class PlantProcess:
                     f"plant: no command for step {step} (t = {self.core.t_s:.3f} s) from robot(s) "
                     f"{', '.join(str(r) for r in sorted(missing))} after {self.shell.args.lockstep_timeout:g} s"
                 )
-            for kind, _env, fields, arrival in self.shell.inbox.drain(min(left, 0.5)):
-                robot = int(kind.split(":")[1])
-                if fields["step"] == step and robot in missing:
-                    if self._apply(robot, fields, arrival):
-                        missing.discard(robot)
-                elif fields["step"] > step:
-                    pending[robot] = fields  # cannot happen in lockstep, kept rather than lost
-                else:
-                    self.commands_stale[robot] += 1
+            for kind, _env, fields, _arrival in self.shell.inbox.drain(min(left, 0.5)):
+                robot = self._receive(kind, fields)
+                if robot is not None and fields["step"] == step:
+                    missing.discard(robot)
 
     # ------------------------------------------------------------ wall clock
     def run_wall(self, t0: float) -> None:
         sched, core = self.sched, self.core
         hz = sched.physics_hz
         period_s = sched.sensor_steps / hz
-        for r in self.robots:
-            self.last_command_wall[r] = t0
         wait = t0 - time.time()
         if wait > 0:
             time.sleep(wait)
@@ -206,28 +178,18 @@ class PlantProcess:
                         self.overruns += 1
                     next_sensor += sched.sensor_steps
 
-        # step 0 goes out at t0
-        self._publish_samples()
+        self._publish_samples()  # step 0 goes out at t0
         self.lateness_ms.append((time.time() - t0) * 1000.0)
         next_sensor = sched.sensor_steps
         while core.step < sched.total_steps and not self.shell.stopping:
-            timeout = t0 + next_sensor / hz - time.time()
-            items = self.shell.inbox.drain(timeout)
+            items = self.shell.inbox.drain(t0 + next_sensor / hz - time.time())
             for kind, _env, fields, arrival in sorted(items, key=lambda it: it[3]):
-                robot = int(kind.split(":")[1])
+                # integrate up to the instant the command arrived, then let it take effect
                 advance_to(min(int((arrival - t0) * hz), sched.total_steps))
-                self._apply(robot, fields, arrival)
+                self._receive(kind, fields)
             now = time.time()
             advance_to(min(int((now - t0) * hz), sched.total_steps))
-            for r in self.robots:
-                if not self.zeroed[r] and now - self.last_command_wall[r] > self.timeout_s:
-                    self.core.set_torques(r, np.zeros(2))
-                    self.zeroed[r] = True
-                    self.watchdog_trips[r] += 1
-                    self._event(
-                        f"watchdog: robot {r} had no command for {self.timeout_s * 1000:.0f} ms at "
-                        f"t = {core.t_s:.3f} s; torques zeroed"
-                    )
+            self._log_events()
             if now >= next_diag:
                 self.send_diag("diag", {"role": self.shell.role, "body": self.diagnostics(now - t0)})
                 next_diag = now + DIAG_PERIOD_S

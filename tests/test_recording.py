@@ -134,16 +134,21 @@ def test_network_timing_ages_events(short_run, tmp_path):
     with TeamRecorder(s, path=path, recording_id="test-live", wall_time=True, flush_rows=10) as rec:
         for k in range(25):
             t = k * 0.01
-            rec.log_links(t, {(6, 1): "fresh", (1, 2): "lost" if k >= 20 else "late"}, {(6, 1): 1.0 + k}, {(1, 2): 0.5})
+            health = {(6, 1): "fresh", (1, 2): "lost" if k >= 20 else "late"}
+            # (5, 1) is not a graph edge: it gets a series, not a line in the scene
+            rec.log_links(t, health, {(6, 1): 1.0 + k, (5, 1): 3.0}, {(1, 2): 0.5})
             rec.log_ground_truth(t, short_run.states[k], short_run.errors[k])
             rec.log_plant_timing(t, lateness_ms=0.1 * k, overruns=k // 10)
             rec.log_input_ages(t, 4, {2: 0.01, 5: 0.02 + k * 1e-3})
+            if k == 12:
+                rec.flush()  # a mid-run flush changes nothing in what is recorded
         rec.log_event(0.1, "link 1->2 cut", level="warning")
     assert rr.chunk.RrdReader(path).recordings()[0].recording_id == "test-live"
     t, lat = read_scalars(path, "network/6-1/latency_ms")
     np.testing.assert_allclose(t, np.arange(25) * 0.01, atol=1e-9)
     np.testing.assert_array_equal(lat[:, 0], 1.0 + np.arange(25))
     assert row_count(path, "network/1-2/loss") == 25
+    assert row_count(path, "network/5-1/latency_ms") == 25
     _, lateness = read_scalars(path, "plant/lateness_ms")
     np.testing.assert_allclose(lateness[:, 0], 0.1 * np.arange(25))
     _, age = read_scalars(path, "input_ages/4/5")

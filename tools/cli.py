@@ -7,6 +7,7 @@ import sys
 from collections.abc import Callable, Sequence
 
 from formation.config import ScenarioError
+from formation.process import add_fault_options
 
 DESCRIPTION = """\
 Distributed formation control of wheeled robots (ADFOFTSMC and two baselines), run in one
@@ -35,18 +36,14 @@ def add_scenario_options(p: argparse.ArgumentParser, default: str) -> None:
         help="formation law (default: the scenario's)",
     )
     p.add_argument("--duration", type=float, default=None, metavar="S", help="run length in seconds")
-    p.add_argument("--seed", type=int, default=None, metavar="N", help="seed of the disturbances")
+    p.add_argument("--seed", type=int, default=None, metavar="N", help="seed of the disturbances and faults")
+    add_fault_options(p)
 
 
 def load_scenario(args: argparse.Namespace):
-    from formation import scenario
+    from formation.process import scenario_from_args
 
-    s = scenario.load(args.scenario)
-    return s.with_overrides(
-        controller=getattr(args, "controller", None),
-        duration_s=getattr(args, "duration", None),
-        seed=getattr(args, "seed", None),
-    )
+    return scenario_from_args(args)
 
 
 def _cmd_scenario(args: argparse.Namespace) -> int:

@@ -97,7 +97,6 @@ HEALTH_COLOURS: dict[str, tuple[int, int, int, int]] = {
     "lost": (230, 30, 30, 255),
     "unknown": (110, 110, 110, 255),
 }
-LEVELS = ("TRACE", "DEBUG", "INFO", "WARN", "ERROR", "CRITICAL")
 
 
 def _ns(t_s: np.ndarray) -> np.ndarray:
@@ -396,7 +395,8 @@ class TeamRecorder:
     ) -> None:
         """Many ground-truth samples at once: ``t_s`` (n,) s, ``states`` (n, robots, 5), ``errors``
         (n, followers, 2) m. Same output as n calls of :meth:`log_ground_truth`, sent in batches of
-        BATCH_ROWS rows. ``wall_ns`` (n,) ns since the epoch, used only with ``wall_time=True``."""
+        BATCH_ROWS rows. ``wall_ns`` (n,) ns since the epoch: the rows' wall_time when the recorder has
+        ``wall_time=True`` (without it these rows get no wall_time; a time of the call would be a lie)."""
         with self._lock:
             if self._closed:
                 return
@@ -508,7 +508,8 @@ class TeamRecorder:
         rho: np.ndarray,
         wall_ns: np.ndarray | None = None,
     ) -> None:
-        """Many control ticks at once (arrays with a leading time axis, as in :meth:`log_control`)."""
+        """Many control ticks at once (arrays with a leading time axis, as in :meth:`log_control`;
+        ``wall_ns`` as in :meth:`log_ground_truth_batch`)."""
         with self._lock:
             if self._closed:
                 return
@@ -582,8 +583,13 @@ class TeamRecorder:
 
     def _write_link_rows(self, t_s: np.ndarray, wall: np.ndarray | None, payload: list) -> None:
         for which, suffix in ((0, "latency_ms"), (1, "loss")):
+            unit = "latency (ms)" if suffix == "latency_ms" else "loss"
             self._write_keyed(
-                t_s, wall, [p[which] for p in payload], lambda k, s=suffix: f"network/{_link_name(*k)}/{s}"
+                t_s,
+                wall,
+                [p[which] for p in payload],
+                lambda k, s=suffix: f"network/{_link_name(*k)}/{s}",
+                lambda k, u=unit: f"{k[0]}->{k[1]} {u}",
             )
 
     def log_plant_timing(self, t_s: float, lateness_ms: float, overruns: float) -> None:
@@ -608,9 +614,13 @@ class TeamRecorder:
             self._buffer("input_ages", t_s, {(int(src), int(robot)): float(a) for src, a in ages_s.items()})
 
     def _write_input_age_rows(self, t_s: np.ndarray, wall: np.ndarray | None, payload: list) -> None:
-        self._write_keyed(t_s, wall, payload, lambda k: f"input_ages/{k[1]}/{k[0]}")
+        self._write_keyed(
+            t_s, wall, payload, lambda k: f"input_ages/{k[1]}/{k[0]}", lambda k: f"{k[0]}->{k[1]} age (s)"
+        )
 
-    def _write_keyed(self, t_s: np.ndarray, wall: np.ndarray | None, payload: list[dict], entity_of: Any) -> None:
+    def _write_keyed(
+        self, t_s: np.ndarray, wall: np.ndarray | None, payload: list[dict], entity_of: Any, name_of: Any
+    ) -> None:
         """Rows of {(sender, receiver): value} -> one scalar series per key (keys may come and go)."""
         per_key: dict[tuple[int, int], list[int]] = {}
         for row, values in enumerate(payload):
@@ -619,7 +629,7 @@ class TeamRecorder:
         for key, rows in per_key.items():
             entity = entity_of(key)
             if entity not in self._named:
-                self._name_series(entity, [entity.split("/", 1)[1]])
+                self._name_series(entity, [name_of(key)])  # a link or source not in the scenario's graph
             idx = np.array(rows)
             vals = np.array([payload[r][key] for r in rows], dtype=float)
             self._send_scalars(entity, t_s[idx], None if wall is None else wall[idx], vals)
