@@ -37,6 +37,6 @@ def main(args: argparse.Namespace) -> int:
         return loop.run()
     finally:
         if loop is not None:
-            diag = {**loop.diagnostics(), **core.diagnostics()}
+            diag = loop.diagnostics()
             shell.write_json(f"diag/{role_file(role)}.json", diag)
         shell.close()

@@ -226,6 +226,7 @@ class ControlLoop:
                 for j, a in self.ages.items()
             },
             "rejected": dict(self.shell.bus.rejected),
+            **self.core.diagnostics(),
         }
 
     def run(self) -> int:

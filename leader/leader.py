@@ -32,5 +32,5 @@ def main(args: argparse.Namespace) -> int:
         return loop.run()
     finally:
         if loop is not None:
-            shell.write_json(f"diag/{role_file(role)}.json", {**loop.diagnostics(), **core.diagnostics()})
+            shell.write_json(f"diag/{role_file(role)}.json", loop.diagnostics())
         shell.close()

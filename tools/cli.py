@@ -73,6 +73,10 @@ def _cmd_simulate(args: argparse.Namespace) -> int:
     s = load_scenario(args)
     record = simulate(s, Progress(f"simulate {s.name} {s.controller}"))
     m = record.save(args.out)
+    if args.rerun:
+        from tools.recording import record_run
+
+        record_run(record, args.out / "recording.rrd")
     idx = m["indices"]["paper"]
     print(
         f"{s.controller}: RMSE {idx['RMSE']:.4f}  ISE {idx['ISE']:.1f}  IAE {idx['IAE']:.1f}  "
@@ -92,7 +96,14 @@ def _cmd_run(args: argparse.Namespace) -> int:
 
     s = load_scenario(args)  # a bad scenario is rejected before any process starts
     out = args.out or default_out(s)
-    return Launcher(s, out, args.clock, namespace=args.namespace).run()
+    monitor = []
+    if args.no_rerun:
+        monitor.append("--no-rerun")
+    if args.rerun_serve is not None:
+        monitor += ["--rerun-serve", str(args.rerun_serve)]
+    if args.rerun_connect:
+        monitor += ["--rerun-connect", args.rerun_connect]
+    return Launcher(s, out, args.clock, namespace=args.namespace, extra_args={"monitor": monitor}).run()
 
 
 def _process_command(module: str) -> Callable[[argparse.Namespace], int]:
@@ -138,6 +149,7 @@ def build_parser() -> argparse.ArgumentParser:
     )
     add_scenario_options(p, "paper")
     p.add_argument("--out", type=Path, required=True, metavar="DIR", help="output directory")
+    p.add_argument("--rerun", action="store_true", help="also write DIR/recording.rrd (the monitor's layout)")
     commands["simulate"] = _cmd_simulate
 
     p = sub.add_parser(
@@ -175,6 +187,18 @@ def build_parser() -> argparse.ArgumentParser:
         help="output directory (default: runs/<time>-<scenario>-<controller>/)",
     )
     p.add_argument("--namespace", default=None, help="Zenoh key namespace (default: a fresh random one)")
+    g = p.add_argument_group("the monitor's Rerun recording (default: DIR/recording.rrd, no viewer)")
+    g.add_argument("--no-rerun", action="store_true", help="write no recording")
+    g.add_argument(
+        "--rerun-serve",
+        type=int,
+        default=None,
+        metavar="PORT",
+        nargs="?",
+        const=9876,
+        help="serve the recording live on 127.0.0.1:PORT (default 9876); the monitor prints the URL",
+    )
+    g.add_argument("--rerun-connect", default=None, metavar="URL", help="stream to a Rerun viewer at URL")
     commands["run"] = _cmd_run
 
     from formation.process import add_process_options

@@ -299,11 +299,24 @@ class Launcher:
                 "commands_stale",
             )
         }
+        links = {}
+        for d in diag.values():
+            links.update(d.get("links") or {})
+        agents = {name: d for name, d in diag.items() if name.startswith("agent")}
         metrics["network"] = {
-            "input_age_ms": {name: d.get("input_age_ms") for name, d in diag.items() if name.startswith("agent")},
+            "links": links,  # per receiving link: sent, delivered, dropped, delayed, delay p50/p99
+            "input_age_ms": {name: d.get("input_age_ms") for name, d in agents.items()},
+            "safe_stops": {name: d.get("safe_stops") for name, d in agents.items()},
+            "stale_inputs_used": {name: d.get("stale_used") for name, d in agents.items()},
+            "unused_inputs": {name: d.get("unused_inputs") for name, d in agents.items()},
             "rejected": {name: d.get("rejected", {}) for name, d in diag.items()},
             "ticks_skipped": {name: d.get("ticks_skipped") for name, d in diag.items() if "ticks_skipped" in d},
+            "stale_policy": self.scenario.agent.stale_policy,
+            "sample_period_s": 1.0 / self.scenario.rates.sensor_hz,
         }
+        metrics["events"] = sorted(
+            (ev for d in diag.values() for ev in (d.get("events") or [])), key=lambda ev: ev.get("t_s", 0.0)
+        )
         path.write_text(json.dumps(metrics, indent=2) + "\n")
         return metrics
 

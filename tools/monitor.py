@@ -1,10 +1,13 @@
-"""``formation monitor``: listens to everything, commands nothing, computes E(t) and the indices.
+"""``formation monitor``: listens to everything, commands nothing, computes E(t), logs to Rerun.
 
-It subscribes to every robot's sensor, command and share messages of the namespace and to the
-diagnostics, assembles the ground truth of each sensor instant once every robot's sample for it
-has arrived, and at the end writes ``metrics.json`` and ``timeseries.npz`` (the schema of
-``formation simulate``). It publishes nothing but its liveliness token, so stopping it cannot
-change the control.
+It subscribes to every robot's sensor, command and share messages of the namespace, to the
+diagnostics and to the liveliness of every process. It assembles the ground truth of each sensor
+instant once every robot's sample for it has arrived, and the control of each tick once every
+robot's command for it has arrived, and streams both to a Rerun recording (``DIR/recording.rrd``
+by default; ``--rerun-serve`` / ``--rerun-connect`` for a live viewer) through the same
+:class:`~tools.recording.TeamRecorder` as ``formation simulate --rerun``. At the end it writes
+``metrics.json`` and ``timeseries.npz`` (the schema of ``formation simulate``). It publishes
+nothing but its liveliness token, so stopping it cannot change the control.
 """
 
 from __future__ import annotations
@@ -12,6 +15,7 @@ from __future__ import annotations
 import argparse
 import logging
 import time
+from pathlib import Path
 from typing import Any
 
 import numpy as np
@@ -25,7 +29,7 @@ log = logging.getLogger("formation.monitor")
 
 
 class Monitor:
-    def __init__(self, shell: ProcessShell):
+    def __init__(self, shell: ProcessShell, recorder: Any = None):
         self.shell = shell
         s = shell.scenario
         self.scenario = s
@@ -34,6 +38,7 @@ class Monitor:
         self.row = {r: k for k, r in enumerate(self.ids)}
         self.followers = [f.id for f in s.followers]
         self.geometry = FormationGeometry(s)
+        self.recorder = recorder
         bus = shell.bus
         for kind in ("sensor", "cmd", "share"):
             bus.subscribe(f"{bus.keys.root}/robot/*/{kind}", kind, shell.inbox.handler(kind))
@@ -41,35 +46,110 @@ class Monitor:
         self.samples: dict[int, dict[int, np.ndarray]] = {}
         self.commands: dict[int, dict[int, dict[str, Any]]] = {}
         self.shares: dict[int, dict[int, dict[str, Any]]] = {}
+        self.last_s = {r: np.zeros(2) for r in self.followers}
+        self.last_rho = {r: np.zeros(2) for r in self.followers}
         self.diag: dict[str, dict[str, Any]] = {}
         self.record = RunRecord.empty(s)
         self.next_sample_step = 0
-        self.give_up_steps = s.rates.physics_hz // 2  # 0.5 s
+        self.next_control_step = 0
+        self.give_up_steps = s.rates.physics_hz // 2  # wall clock: an instant 0.5 s old is lost for good
         self.incomplete_samples = 0
+        self.incomplete_ticks = 0
         self.share_latency_ms: dict[int, list[float]] = {r: [] for r in self.ids}
         self.last_progress = time.monotonic()
+        self.t_now = 0.0  # newest simulated time seen, s
+        self._events_seen: dict[str, int] = {}
+        self._link_totals: dict[str, dict[str, float]] = {}
+        self.log_lag_s: list[float] = []  # wall-clock runs: message sent -> logged
 
     @property
     def complete(self) -> bool:
         return self.next_sample_step >= self.sched.sensor_samples * self.sched.sensor_steps
 
+    # ------------------------------------------------------------ intake
+    def on_alive(self, role: str, up: bool) -> None:
+        """Liveliness of every process, as events (called from a Zenoh thread: only queue it)."""
+        self.shell.inbox.put("alive", None, {"role": role, "up": up})
+
     def _take(self, items) -> None:
         for kind, env, f, arrival in items:
+            if kind == "alive":
+                self._event(f"process {f['role']} {'up' if f['up'] else 'down'}", "INFO" if f["up"] else "WARN")
+                continue
             if kind == "diag":
-                self.diag[f["role"]] = f["body"]
+                self._on_diag(f["role"], f["body"])
                 continue
             robot = f["robot"]
             if robot not in self.row:
                 continue
             if kind == "sensor":
                 self.samples.setdefault(f["step"], {})[robot] = np.array(f["state"])
+                if self.shell.clock == "wall":
+                    self.log_lag_s.append(time.time() - env.sent_s)
             elif kind == "cmd":
                 self.commands.setdefault(f["step"], {})[robot] = f
             else:
                 self.shares.setdefault(f["step"], {})[robot] = f
                 self.share_latency_ms[robot].append((arrival - env.sent_s) * 1000.0)
         self._assemble()
+        self._assemble_control()
 
+    def _event(self, text: str, level: str = "INFO", t_s: float | None = None) -> None:
+        if self.recorder is not None:
+            self.recorder.log_event(self.t_now if t_s is None else t_s, text, level)
+
+    def _on_diag(self, role: str, body: dict[str, Any]) -> None:
+        self.diag[role] = body
+        if self.recorder is None:
+            return
+        t = self.t_now
+        events = body.get("events") or []
+        seen = self._events_seen.get(role, 0)
+        for ev in events[seen:] if isinstance(events, list) else []:
+            if isinstance(ev, dict) and "text" in ev:
+                self._event(str(ev["text"]), "WARN", float(ev.get("t_s", t)))
+        self._events_seen[role] = len(events) if isinstance(events, list) else 0
+        if role == "plant" and body.get("lateness_ms_p99") is not None:
+            self.recorder.log_plant_timing(t, float(body["lateness_ms_p99"]), float(body.get("overruns", 0)))
+        if role.startswith("agent/"):
+            robot = int(role.split("/")[1])
+            ages = body.get("input_age_ms") or {}
+            self.recorder.log_input_ages(
+                t,
+                robot,
+                {
+                    int(j): a["p50"] / 1000.0
+                    for j, a in ages.items()
+                    if isinstance(a, dict) and a.get("p50") is not None
+                },
+            )
+            self._link_health(robot, body.get("links") or {}, t)
+
+    def _link_health(self, robot: int, links: dict[str, Any], t: float) -> None:
+        """Per incoming share link of ``robot``: loss over the last diagnostics period and the delay."""
+        health, latency, loss = {}, {}, {}
+        for name, c in links.items():
+            if not name.startswith("share:") or not isinstance(c, dict):
+                continue
+            sender = int(name.split(":")[1].split("->")[0])
+            prev = self._link_totals.get(name, {"sent": 0, "delivered": 0})
+            sent = c.get("sent", 0) - prev["sent"]
+            delivered = c.get("delivered", 0) - prev["delivered"]
+            self._link_totals[name] = {"sent": c.get("sent", 0), "delivered": c.get("delivered", 0)}
+            frac = 1.0 - delivered / sent if sent > 0 else 0.0
+            key = (sender, robot)
+            loss[key] = max(0.0, frac)
+            latency[key] = float(c.get("delay_p50_ms", 0.0))
+            stale_ms = self.scenario.agent.stale_after_ms
+            health[key] = (
+                "lost"
+                if sent > 0 and delivered == 0
+                else ("late" if frac > 0.2 or latency[key] > stale_ms else "fresh")
+            )
+        if health:
+            self.recorder.log_links(t, health, latency, loss)
+
+    # ------------------------------------------------------------ assembly
     def _assemble(self) -> None:
         """Turn complete sensor instants into ground-truth rows, in step order."""
         n = len(self.ids)
@@ -77,9 +157,8 @@ class Monitor:
             step = self.next_sample_step
             got = self.samples.get(step)
             if got is not None and len(got) == n:
-                states = np.array([got[r] for r in self.ids])
-                self.record.add_ground_truth(step / self.sched.physics_hz, states, self.geometry.errors(states[:, :2]))
                 del self.samples[step]
+                self._ground_truth(step, got)
                 self.next_sample_step += self.sched.sensor_steps
                 self.last_progress = time.monotonic()
             elif self.shell.clock == "wall" and any(
@@ -94,50 +173,78 @@ class Monitor:
             else:
                 break
 
+    def _ground_truth(self, step: int, got: dict[int, np.ndarray]) -> None:
+        states = np.array([got[r] for r in self.ids])
+        t = step / self.sched.physics_hz
+        errors = self.geometry.errors(states[:, :2])
+        self.record.add_ground_truth(t, states, errors)
+        self.t_now = max(self.t_now, t)
+        if self.recorder is not None:
+            self.recorder.log_ground_truth(t, states, errors)
+
+    def _assemble_control(self) -> None:
+        """Turn complete control ticks (every robot's command) into control rows, in step order."""
+        n = len(self.ids)
+        cs = self.sched.control_steps
+        while self.next_control_step < self.sched.total_steps:
+            step = self.next_control_step
+            cmds = self.commands.get(step)
+            if cmds is not None and len(cmds) == n:
+                self._control(step, self.commands.pop(step), self.shares.pop(step, {}))
+                self.next_control_step += cs
+            elif any(s > step + self.give_up_steps and len(v) == n for s, v in self.commands.items()):
+                self.incomplete_ticks += 1
+                self.commands.pop(step, None)
+                self.shares.pop(step, None)
+                self.next_control_step += cs
+            else:
+                break
+
+    def _control(self, step: int, cmds: dict[int, dict[str, Any]], shares: dict[int, dict[str, Any]]) -> None:
+        zero = np.zeros(2)
+        for r in self.followers:
+            if r in shares:  # between shares (share_hz < control_hz) the last ones hold
+                self.last_s[r] = np.array(shares[r]["S"])
+                self.last_rho[r] = np.array(shares[r]["rho"])
+        t = step / self.sched.physics_hz
+        torques = np.array([cmds[r].get("tau", zero) for r in self.ids])
+        u = np.array([cmds[r].get("u", zero) for r in self.followers])
+        S = np.array([self.last_s[r] for r in self.followers])
+        rho = np.array([self.last_rho[r] for r in self.followers])
+        rec = self.record
+        rec.t_control.append(t)
+        rec.torques.append(torques)
+        rec.u.append(u)
+        rec.S.append(S)
+        rec.rho.append(rho)
+        if self.recorder is not None:
+            self.recorder.log_control(t, torques, u, S, rho)
+
+    # ------------------------------------------------------------ run
     def run(self) -> None:
         start = self.shell.wait_start()
         if start is None:
             return
+        self._event(f"run started ({self.shell.clock} clock)")
         sched = self.sched
         end_wall = start.t0_wall_s + sched.total_steps / sched.physics_hz + 5.0
+        timeout = self.shell.args.lockstep_timeout
         self.last_progress = time.monotonic()
         while not self.complete and not self.shell.stopping:
             self._take(self.shell.inbox.drain(0.2))
+            if self.recorder is not None:
+                self.recorder.flush()
             if self.shell.clock == "wall" and time.time() > end_wall:
-                log.warning(
-                    "monitor: run over with %d sensor instants missing",
-                    (sched.sensor_samples * sched.sensor_steps - self.next_sample_step) // sched.sensor_steps,
-                )
+                missing = (sched.sensor_samples * sched.sensor_steps - self.next_sample_step) // sched.sensor_steps
+                log.warning("monitor: run over with %d sensor instants not yet complete", missing)
                 break
-            if (
-                self.shell.clock == "lockstep"
-                and time.monotonic() - self.last_progress > self.shell.args.lockstep_timeout
-            ):
+            if self.shell.clock == "lockstep" and time.monotonic() - self.last_progress > timeout:
                 raise LockstepTimeout(
-                    f"monitor: no complete sensor instant for {self.shell.args.lockstep_timeout:g} s "
-                    f"(waiting for step {self.next_sample_step})"
+                    f"monitor: no complete sensor instant for {timeout:g} s (waiting for step {self.next_sample_step})"
                 )
-        # collect what is still queued (e.g. the last commands and shares)
-        self._take(self.shell.inbox.drain(None))
-
-    def _control_rows(self) -> None:
-        zero = np.zeros(2)
-        last_s = {r: zero for r in self.followers}
-        last_rho = {r: zero for r in self.followers}
-        for step in sorted(self.commands):
-            cmds = self.commands[step]
-            if len(cmds) != len(self.ids):
-                continue
-            shares = self.shares.get(step, {})
-            for r in self.followers:
-                if r in shares:
-                    last_s[r] = np.array(shares[r]["S"])
-                    last_rho[r] = np.array(shares[r]["rho"])
-            self.record.t_control.append(step / self.sched.physics_hz)
-            self.record.torques.append(np.array([cmds[r]["tau"] for r in self.ids]))
-            self.record.u.append(np.array([cmds[r].get("u", zero) for r in self.followers]))
-            self.record.S.append(np.array([last_s[r] for r in self.followers]))
-            self.record.rho.append(np.array([last_rho[r] for r in self.followers]))
+        self._take(self.shell.inbox.drain(0.3))  # the last commands and shares may still be in flight
+        if self.shell.stopping:
+            self._event(f"run stopped: {self.shell.stop_reason}", "WARN")
 
     def _flush_remaining(self) -> None:
         """At the end: keep every complete instant still held back by an earlier incomplete one."""
@@ -147,14 +254,12 @@ class Monitor:
             if step < self.next_sample_step:
                 continue
             if len(got) == n:
-                states = np.array([got[r] for r in self.ids])
-                self.record.add_ground_truth(step / self.sched.physics_hz, states, self.geometry.errors(states[:, :2]))
+                self._ground_truth(step, got)
             else:
                 self.incomplete_samples += 1
 
     def finish(self) -> dict[str, Any] | None:
         self._flush_remaining()
-        self._control_rows()
         record = self.record.finish()
         if len(record.t) == 0:
             log.warning("monitor: no complete sensor instant received; nothing to write")
@@ -164,12 +269,16 @@ class Monitor:
             for r, v in self.share_latency_ms.items()
             if v
         }
+        lag = np.array(self.log_lag_s) * 1000.0
         record.extra = {
             "monitor": {
                 "complete": self.complete,
                 "incomplete_samples": self.incomplete_samples,
+                "incomplete_ticks": self.incomplete_ticks,
                 "rejected": dict(self.shell.bus.rejected),
                 "share_latency_to_monitor_ms": lat,
+                "sample_lag_ms_p50": float(np.percentile(lag, 50)) if lag.size else None,
+                "sample_lag_ms_p99": float(np.percentile(lag, 99)) if lag.size else None,
             },
         }
         if self.shell.args.out is None:
@@ -178,21 +287,73 @@ class Monitor:
 
 
 def add_arguments(p: argparse.ArgumentParser) -> None:
-    """The monitor takes only the common process options (``--out DIR`` for its files)."""
+    p.add_argument(
+        "--rerun-file",
+        type=Path,
+        default=None,
+        metavar="FILE",
+        help="recording file (default: DIR/recording.rrd when --out DIR is given)",
+    )
+    p.add_argument("--no-rerun", action="store_true", help="write no recording")
+    p.add_argument(
+        "--rerun-serve",
+        type=int,
+        default=None,
+        metavar="PORT",
+        nargs="?",
+        const=9876,
+        help="also serve the recording live over gRPC on 127.0.0.1:PORT (default 9876) and print the URL",
+    )
+    p.add_argument(
+        "--rerun-connect",
+        default=None,
+        metavar="URL",
+        help="also stream to a Rerun viewer at URL (e.g. rerun+http://127.0.0.1:9876/proxy)",
+    )
+
+
+def _recorder(args: argparse.Namespace, shell: ProcessShell) -> Any:
+    if args.no_rerun:
+        return None
+    path = args.rerun_file or (Path(args.out) / "recording.rrd" if args.out is not None else None)
+    if path is None and args.rerun_serve is None and args.rerun_connect is None:
+        return None
+    from tools.recording import TeamRecorder
+
+    rec = TeamRecorder(
+        shell.scenario,
+        path=path,
+        serve_grpc_port=args.rerun_serve,
+        connect_url=args.rerun_connect,
+        recording_id=args.namespace,
+        wall_time=shell.clock == "wall",
+    )
+    url = getattr(rec, "serve_url", None)
+    if url:
+        log.info("live recording: open %s in a Rerun viewer (e.g. rerun %s)", url, url)
+    return rec
 
 
 def main(args: argparse.Namespace) -> int:
     setup_logging("monitor")
     shell = ProcessShell("monitor", args)
     monitor = None
+    recorder = None
     try:
-        monitor = Monitor(shell)
+        recorder = _recorder(args, shell)
+        monitor = Monitor(shell, recorder)
+        shell.bus.watch_alive(monitor.on_alive)
         monitor.run()
         return 0
     finally:
-        if monitor is not None:
-            m = monitor.finish()
-            if m is not None:
-                idx = m["indices"]["paper"]
-                log.info("monitor: %d samples, RMSE %.4f, final E %.4f m", m["samples"], idx["RMSE"], m["final_E"])
-        shell.close()
+        # every exit path, signals included: the metrics and the recording are written and closed
+        try:
+            if monitor is not None:
+                m = monitor.finish()
+                if m is not None:
+                    idx = m["indices"]["paper"]
+                    log.info("monitor: %d samples, RMSE %.4f, final E %.4f m", m["samples"], idx["RMSE"], m["final_E"])
+        finally:
+            if recorder is not None:
+                recorder.close()
+            shell.close()
