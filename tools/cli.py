@@ -121,6 +121,12 @@ def _process_command(module: str) -> Callable[[argparse.Namespace], int]:
     return run
 
 
+def _cmd_sweep(args: argparse.Namespace) -> int:
+    from tools.sweep import run_sweep
+
+    return run_sweep(args.spec, args.out, clock=args.clock, networked=args.networked, jobs=args.jobs)
+
+
 def _cmd_bench(args: argparse.Namespace) -> int:
     from tools import bench
 
@@ -220,6 +226,27 @@ def build_parser() -> argparse.ArgumentParser:
         add_process_options(p)
         importlib.import_module(module).add_arguments(p)
         commands[name] = _process_command(module)
+
+    p = sub.add_parser(
+        "sweep",
+        help="network-fault experiments over a grid (results.csv, summary.json, figures)",
+        description="Run a grid of controllers x fault settings x seeds over a base scenario "
+        "(lockstep, in parallel) and write DIR/results.csv, DIR/summary.json and figures. "
+        "Re-running skips the points already in DIR. Example spec: "
+        "examples/sweep-delay-loss.toml.",
+    )
+    p.add_argument("spec", type=Path, metavar="SPEC.toml")
+    p.add_argument("--out", type=Path, required=True, metavar="DIR")
+    p.add_argument(
+        "--clock",
+        choices=["lockstep", "wall"],
+        default="lockstep",
+        help="lockstep (default; in-process, equal to the networked lockstep run) or wall (real time, "
+        "one networked run at a time)",
+    )
+    p.add_argument("--networked", action="store_true", help="lockstep: run every point as processes over Zenoh")
+    p.add_argument("--jobs", type=int, default=None, metavar="N", help="parallel runs (default: number of cores)")
+    commands["sweep"] = _cmd_sweep
 
     p = sub.add_parser("bench", help="print speed figures (core: the in-process simulation)")
     p.add_argument("what", choices=["core"])
