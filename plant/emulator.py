@@ -25,7 +25,7 @@ from typing import Any
 import numpy as np
 
 from formation import wire
-from formation.process import LockstepTimeout, ProcessShell, setup_logging
+from formation.process import LockstepTimeout, ProcessShell, role_file, setup_logging
 from formation.schedule import Schedule
 from formation.team import PlantCore
 
@@ -204,7 +204,7 @@ class PlantProcess:
                 states=np.array(self.gt_states).reshape(len(self.gt_t), len(self.robots), 5),
                 robot_ids=np.array(self.robots),
             )
-        self.shell.write_json("diag/plant.json", self.diagnostics(elapsed_wall))
+        self.shell.write_json(f"diag/{role_file(self.shell.role)}.json", self.diagnostics(elapsed_wall))
 
 
 def add_arguments(p: argparse.ArgumentParser) -> None:
@@ -221,7 +221,9 @@ def add_arguments(p: argparse.ArgumentParser) -> None:
 def main(args: argparse.Namespace) -> int:
     setup_logging("plant")
     robots = tuple(int(x) for x in args.robots.split(",")) if args.robots else None
-    shell = ProcessShell("plant", args)
+    # one plant emulating every robot is "plant"; one of several (--robots) is "plant/<ids>"
+    role = "plant" if robots is None else "plant/" + "-".join(str(r) for r in robots)
+    shell = ProcessShell(role, args)
     plant = None
     start_wall = None
     try:

@@ -103,7 +103,20 @@ def _cmd_run(args: argparse.Namespace) -> int:
         monitor += ["--rerun-serve", str(args.rerun_serve)]
     if args.rerun_connect:
         monitor += ["--rerun-connect", args.rerun_connect]
-    return Launcher(s, out, args.clock, namespace=args.namespace, extra_args={"monitor": monitor}).run()
+    bridged = tuple(int(x) for x in args.bridge.split(",")) if args.bridge else ()
+    try:
+        launcher = Launcher(
+            s,
+            out,
+            args.clock,
+            namespace=args.namespace,
+            extra_args={"monitor": monitor},
+            bridged=bridged,
+            listen_port=args.port,
+        )
+    except ValueError as exc:
+        raise ScenarioError(str(exc)) from None
+    return launcher.run()
 
 
 def _process_command(module: str) -> Callable[[argparse.Namespace], int]:
@@ -193,6 +206,20 @@ def build_parser() -> argparse.ArgumentParser:
         help="output directory (default: runs/<time>-<scenario>-<controller>/)",
     )
     p.add_argument("--namespace", default=None, help="Zenoh key namespace (default: a fresh random one)")
+    p.add_argument(
+        "--bridge",
+        default=None,
+        metavar="IDS",
+        help="robots driven by an external bridge (comma-separated ids): the emulator runs the others "
+        "and the run starts when the bridge's token alive/plant/<ids joined by -> appears",
+    )
+    p.add_argument(
+        "--port",
+        type=int,
+        default=None,
+        metavar="PORT",
+        help="the launcher's Zenoh listen port on 127.0.0.1 (default: a free one); others connect to it",
+    )
     g = p.add_argument_group("the monitor's Rerun recording (default: DIR/recording.rrd, no viewer)")
     g.add_argument("--no-rerun", action="store_true", help="write no recording")
     g.add_argument(

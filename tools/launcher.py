@@ -67,6 +67,8 @@ class Launcher:
         namespace: str | None = None,
         echo: bool = True,
         extra_args: dict[str, list[str]] | None = None,
+        bridged: tuple[int, ...] = (),
+        listen_port: int | None = None,
     ):
         self.scenario = scenario
         self.out = Path(out)
@@ -75,7 +77,15 @@ class Launcher:
         self.echo = echo
         self.extra_args = extra_args or {}
         self.children: list[Child] = []
-        self.port = free_port()
+        # Robots whose plant is not emulated here: a bridge (or any process) declares the role
+        # plant/<ids> itself; the emulator handles the rest.
+        self.bridged = tuple(bridged)
+        for r in self.bridged:
+            if r not in scenario.robot_ids:
+                raise ValueError(f"--bridge {r}: not a robot of {scenario.source} (robots: {scenario.robot_ids})")
+        if self.bridged and clock != "wall":
+            raise ValueError("--bridge needs --clock wall: in lockstep the one plant owns the clock")
+        self.port = listen_port or free_port()
         self.failure: str | None = None
         self.interrupted = False
         self._print_lock = threading.Lock()
@@ -103,10 +113,21 @@ class Launcher:
             argv += ["--robot", rest[0]]
         if sub == "plant":
             argv += ["--ground-truth", str(self.out / "ground_truth.npz")]
+            if rest:
+                argv += ["--robots", rest[0].replace("-", ",")]
         return argv + self.extra_args.get(role, []) + self.extra_args.get(sub, [])
 
     def roles(self) -> list[str]:
-        return ["plant", "leader", *[f"agent/{f.id}" for f in self.scenario.followers], "monitor"]
+        """Roles spawned here (the external bridge role is in :meth:`external_roles`)."""
+        emulated = [r for r in self.scenario.robot_ids if r not in self.bridged]
+        if not self.bridged:
+            plants = ["plant"]
+        else:
+            plants = ["plant/" + "-".join(str(r) for r in emulated)] if emulated else []
+        return [*plants, "leader", *[f"agent/{f.id}" for f in self.scenario.followers], "monitor"]
+
+    def external_roles(self) -> list[str]:
+        return ["plant/" + "-".join(str(r) for r in self.bridged)] if self.bridged else []
 
     def _spawn(self, child: Child) -> None:
         env = dict(os.environ, PYTHONUNBUFFERED="1")
@@ -150,7 +171,9 @@ class Launcher:
                 cond.notify_all()
 
         bus.watch_alive(on_change)
-        want = {c.role for c in self.children}
+        want = {c.role for c in self.children} | set(self.external_roles())
+        if self.external_roles():
+            self.say(f"waiting for {', '.join(self.external_roles())} (started elsewhere) on tcp/127.0.0.1:{self.port}")
         deadline = time.monotonic() + READY_TIMEOUT_S
         with cond:
             while not want <= alive:
@@ -218,7 +241,14 @@ class Launcher:
             self._wait_ready(bus)
             if self.failure is None and not self.interrupted:
                 t0 = time.time() + (START_DELAY_S if self.clock == "wall" else 0.0)
-                send_start("start", {"t0_wall_s": t0, "clock": self.clock, "roles": [c.role for c in self.children]})
+                send_start(
+                    "start",
+                    {
+                        "t0_wall_s": t0,
+                        "clock": self.clock,
+                        "roles": [c.role for c in self.children] + self.external_roles(),
+                    },
+                )
                 self.say("started")
                 self._watch(t0)
             if self.interrupted:

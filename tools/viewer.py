@@ -227,7 +227,11 @@ def _tail(output: IO[bytes], limit: int = 2500) -> str:
     output.seek(0)
     text = output.read().decode("utf-8", "replace")
     text = re.sub(r"\x1b\[[0-9;]*m", "", text)
-    lines = [ln for ln in text.splitlines() if "XDG_RUNTIME_DIR" not in ln and ln.strip()]
+    lines = [
+        ln
+        for ln in text.splitlines()
+        if ln.strip() and "XDG_RUNTIME_DIR" not in ln and not re.match(r"\s+(\d+: |at )|stack backtrace:", ln)
+    ]
     return "\n".join(lines)[-limit:]
 
 
