@@ -67,7 +67,10 @@ class ControlLoop:
         bus.subscribe(bus.keys.sensor(robot), "sensor", shell.inbox.handler("sensor"))
         for j in hears:
             bus.subscribe(bus.keys.share(j), "share", shell.inbox.handler(f"share:{j}"))
-        if shell.clock == "lockstep":
+        # Lockstep: when a sensor sample is taken at every control instant, that sample tells the
+        # tick has come; otherwise the plant's clock message does.
+        self.sample_is_clock = self.sched.control_steps % self.sched.sensor_steps == 0
+        if shell.clock == "lockstep" and not self.sample_is_clock:
             bus.subscribe(bus.keys.clock, "clock", shell.inbox.handler("clock"))
         # lockstep: raw messages wait here until the tick that may receive them
         self.raw_samples: dict[int, SensorSample] = {}
@@ -142,7 +145,7 @@ class ControlLoop:
             while True:
                 if self.shell.stopping:
                     return
-                have_clock = any(c >= step for c in self.clock_steps)
+                have_clock = self.sample_is_clock or any(c >= step for c in self.clock_steps)
                 missing = self._missing(want_sample, want_share)
                 if have_clock and not missing:
                     break

@@ -130,7 +130,8 @@ class PlantProcess:
                 self._publish_samples()
                 next_sensor += sched.sensor_steps
             if core.step == next_control:
-                self.send_clock("clock", {"step": core.step, "t_s": core.t_s})
+                if self.sched.control_steps % self.sched.sensor_steps:  # else the samples are the clock
+                    self.send_clock("clock", {"step": core.step, "t_s": core.t_s})
                 self._wait_commands(core.step)
                 next_control += sched.control_steps
             core.advance(min(next_sensor, next_control, sched.total_steps) - core.step)

@@ -49,7 +49,151 @@ def bench_core(duration_s: float | None) -> None:
             print(f"  {c:16s} {steps:6d} steps: {per * 1e6:6.1f} us per step")
 
 
+# ---------------------------------------------------------------- bench loop
+
+
+def _echo(port: int, key: str, n: int) -> None:
+    """Child of ``bench loop``: republish every ping on the pong key (the round-trip floor)."""
+    import threading
+
+    import zenoh
+
+    from formation.bus import make_config
+
+    done = threading.Event()
+    count = 0
+    with zenoh.open(make_config([], [f"tcp/127.0.0.1:{port}"])) as s:
+        pub = s.declare_publisher(
+            f"{key}/pong",
+            congestion_control=zenoh.CongestionControl.BLOCK,
+            priority=zenoh.Priority.REAL_TIME,
+            express=True,
+        )
+
+        def on_ping(sample) -> None:
+            nonlocal count
+            pub.put(sample.payload.to_bytes())
+            count += 1
+            if count >= n:
+                done.set()
+
+        sub = s.declare_subscriber(f"{key}/ping", on_ping)
+        s.liveliness().declare_token(f"{key}/echo")
+        done.wait(60.0)
+        time.sleep(0.2)
+        sub.undeclare()
+
+
+def zenoh_round_trip(n: int = 1000, rate_hz: float = 100.0) -> np.ndarray:
+    """Round trips (s) of a 100-byte message between this process and a child, paced at ``rate_hz``."""
+    import subprocess
+    import sys
+    import threading
+    import uuid
+
+    import zenoh
+
+    from formation.bus import make_config
+    from tools.launcher import free_port
+
+    port = free_port()
+    key = f"bench/{uuid.uuid4().hex[:8]}"
+    rtts: list[float] = []
+    got = threading.Event()
+    ready = threading.Event()
+    with zenoh.open(make_config([f"tcp/127.0.0.1:{port}"], [])) as s:
+        child = subprocess.Popen([sys.executable, "-m", "tools.bench", "echo", str(port), key, str(n)])
+        try:
+
+            def on_pong(sample) -> None:
+                rtts.append(time.perf_counter() - float(sample.payload.to_bytes()[:20].decode()))
+                got.set()
+
+            sub = s.declare_subscriber(f"{key}/pong", on_pong)
+            tok = s.liveliness().declare_subscriber(f"{key}/echo", lambda smp: ready.set(), history=True)
+            pub = s.declare_publisher(
+                f"{key}/ping",
+                congestion_control=zenoh.CongestionControl.BLOCK,
+                priority=zenoh.Priority.REAL_TIME,
+                express=True,
+            )
+            if not ready.wait(30.0):
+                raise RuntimeError("echo process did not come up")
+            time.sleep(0.5)
+            period = 1.0 / rate_hz
+            for _ in range(n):
+                got.clear()
+                pub.put(f"{time.perf_counter():20.9f}".encode() + b"x" * 80)
+                got.wait(1.0)
+                time.sleep(period)
+            sub.undeclare()
+            tok.undeclare()
+        finally:
+            child.wait(timeout=10)
+            if child.poll() is None:
+                child.kill()
+    return np.array(rtts)
+
+
+def bench_loop(duration_s: float | None) -> None:
+    import json
+    import tempfile
+    from pathlib import Path
+
+    from tools.launcher import Launcher
+
+    d = duration_s or 10.0
+    print("Raw Zenoh round trip between two processes (100 B, paced at 100 Hz, 1000 messages): ", end="", flush=True)
+    rtt = zenoh_round_trip() * 1000.0
+    print(f"p50 {np.percentile(rtt, 50):.3f} ms  p99 {np.percentile(rtt, 99):.3f} ms  max {rtt.max():.3f} ms")
+    base = scenario_mod.load("paper-100hz").with_overrides(duration_s=d)
+    with tempfile.TemporaryDirectory() as tmp:
+        for clock in ("wall", "lockstep"):
+            out = Path(tmp) / clock
+            t0 = time.perf_counter()
+            code = Launcher(base, out, clock, echo=False, extra_args={"monitor": ["--no-rerun"]}).run()
+            wall = time.perf_counter() - t0
+            m = json.loads((out / "metrics.json").read_text())
+            rt = m["realtime"]
+            agents = [json.loads(p.read_text()) for p in sorted((out / "diag").glob("agent-*.json"))]
+            compute_p99 = max(a["compute_us_p99"] for a in agents) / 1000.0
+            if clock == "wall":
+                print(f"Wall-clock run, paper-100hz, {d:g} s (exit {code}):")
+                print(
+                    f"  control loop latency (sample taken -> its command applied, in the plant): "
+                    f"p50 {rt['loop_latency_ms_p50']:.3f} ms  p99 {rt['loop_latency_ms_p99']:.3f} ms  "
+                    f"max {rt['loop_latency_ms_max']:.3f} ms"
+                )
+                print(f"  controller compute p99 (worst agent): {compute_p99:.3f} ms")
+                goal = 2 * np.percentile(rtt, 99) + compute_p99
+                verdict = "met" if rt["loop_latency_ms_p99"] <= goal else "NOT met"
+                print(f"  goal: loop p99 <= 2 x raw round-trip p99 + compute = {goal:.3f} ms: {verdict}")
+                print(
+                    f"  plant pacing: lateness p50 {rt['lateness_ms_p50']:.3f} ms  p99 {rt['lateness_ms_p99']:.3f} ms  "
+                    f"max {rt['lateness_ms_max']:.3f} ms; overruns (later than one sensor period) "
+                    f"{rt['overruns']}; achieved sensor rate {rt['achieved_sensor_hz']:.2f} Hz of "
+                    f"{base.rates.sensor_hz}"
+                )
+            else:
+                plant = json.loads((out / "diag" / "plant.json").read_text())
+                speed = plant["achieved_sensor_hz"] / base.rates.sensor_hz
+                print(
+                    f"Lockstep run, paper-100hz, {d:g} s (exit {code}): {speed:.2f} simulated s per wall s "
+                    f"during the run ({wall:.1f} s wall in all, start-up included); goal >= 5x: "
+                    f"{'met' if speed >= 5 else 'NOT met'}"
+                )
+
+
 def main(args: argparse.Namespace) -> int:
     if args.what == "core":
         bench_core(args.duration)
+    elif args.what == "loop":
+        bench_loop(args.duration)
     return 0
+
+
+if __name__ == "__main__":
+    import sys
+
+    if len(sys.argv) == 5 and sys.argv[1] == "echo":
+        _echo(int(sys.argv[2]), sys.argv[3], int(sys.argv[4]))

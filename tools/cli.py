@@ -275,8 +275,12 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--jobs", type=int, default=None, metavar="N", help="parallel runs (default: number of cores)")
     commands["sweep"] = _cmd_sweep
 
-    p = sub.add_parser("bench", help="print speed figures (core: the in-process simulation)")
-    p.add_argument("what", choices=["core"])
+    p = sub.add_parser("bench", help="print speed and latency figures (core, loop)")
+    p.add_argument(
+        "what",
+        choices=["core", "loop"],
+        help="core: the in-process simulation; loop: latency and pacing of the networked team",
+    )
     p.add_argument("--duration", type=float, default=None, metavar="S")
     commands["bench"] = _cmd_bench
 
