@@ -184,11 +184,49 @@ def bench_loop(duration_s: float | None) -> None:
                 )
 
 
+def bench_monitor(duration_s: float | None, followers: int = 19) -> None:
+    """A wall-clock run of a large team with the Rerun recording on: does the monitor keep up?"""
+    import json
+    import tempfile
+    from pathlib import Path
+
+    from tools.launcher import Launcher
+    from tools.scenario_gen import team
+
+    d = duration_s or 10.0
+    s = team(followers).with_overrides(duration_s=d)
+    with tempfile.TemporaryDirectory() as tmp:
+        out = Path(tmp)
+        code = Launcher(s, out, "wall", echo=False).run()
+        m = json.loads((out / "metrics.json").read_text())
+        mon = m.get("monitor", {})
+        expected = int(round(d * s.rates.sensor_hz))
+        size = (out / "recording.rrd").stat().st_size / 1e6 if (out / "recording.rrd").exists() else 0.0
+        print(
+            f"Monitor, {len(s.robot_ids)} robots at {s.rates.sensor_hz} Hz, {d:g} s wall clock, recording on "
+            f"(exit {code}):"
+        )
+        print(
+            f"  sensor instants logged {m['samples']} of {expected}; incomplete instants dropped "
+            f"{mon.get('incomplete_samples')}; incomplete control ticks {mon.get('incomplete_ticks')}"
+        )
+        print(
+            f"  lag from a sample's send to the monitor handling it: p50 {mon.get('sample_lag_ms_p50'):.2f} ms, "
+            f"p99 {mon.get('sample_lag_ms_p99'):.2f} ms; recording {size:.1f} MB"
+        )
+        print(
+            f"  plant: achieved {m['realtime']['achieved_sensor_hz']:.1f} Hz, overruns {m['realtime']['overruns']}, "
+            f"lateness p99 {m['realtime']['lateness_ms_p99']:.2f} ms; final E {m['final_E']:.3f} m"
+        )
+
+
 def main(args: argparse.Namespace) -> int:
     if args.what == "core":
         bench_core(args.duration)
     elif args.what == "loop":
         bench_loop(args.duration)
+    elif args.what == "monitor":
+        bench_monitor(args.duration)
     return 0
 
 

@@ -49,6 +49,13 @@ def load_scenario(args: argparse.Namespace):
 def _cmd_scenario(args: argparse.Namespace) -> int:
     from formation import scenario
 
+    if args.action == "generate":
+        from tools.scenario_gen import team
+
+        if args.followers is None:
+            raise ScenarioError("formation scenario generate: give --followers N")
+        sys.stdout.write(team(args.followers, control_hz=args.control_hz).to_toml())
+        return 0
     if args.action == "list":
         for name in scenario.BUILTIN:
             print(f"{name:14s} {scenario.load(name).description}")
@@ -156,8 +163,15 @@ def build_parser() -> argparse.ArgumentParser:
     commands: dict[str, Callable[[argparse.Namespace], int]] = {}
 
     p = sub.add_parser("scenario", help="list, show or check scenario files")
-    p.add_argument("action", choices=["show", "check", "list"])
+    p.add_argument(
+        "action",
+        choices=["show", "check", "list", "generate"],
+        help="show NAME|FILE: print it complete; check FILE: validate; list: the built-ins; "
+        "generate --followers N: a team of any size (V formation, tree graph)",
+    )
     p.add_argument("target", nargs="?", metavar="NAME|FILE")
+    p.add_argument("--followers", type=int, default=None, metavar="N", help="generate: number of followers")
+    p.add_argument("--control-hz", type=int, default=100, metavar="HZ", help="generate: sensor/control/share rate")
     commands["scenario"] = _cmd_scenario
 
     p = sub.add_parser(

@@ -87,6 +87,7 @@ class Launcher:
             raise ValueError("--bridge needs --clock wall: in lockstep the one plant owns the clock")
         self.port = listen_port or free_port()
         self.failure: str | None = None
+        self.monitor_failure: str | None = None
         self.interrupted = False
         self._print_lock = threading.Lock()
 
@@ -192,6 +193,13 @@ class Launcher:
             rc = c.proc.poll()
             if rc is None:
                 done = False
+            elif rc != 0 and c.role == "monitor" and not before_start:
+                # The monitor commands nothing: the robots carry on without it. The run still ends
+                # as failed (its recording and metrics are incomplete); metrics come from the plant.
+                if self.monitor_failure is None:
+                    c.reader.join(timeout=1.0)
+                    self.monitor_failure = f"monitor exited with code {rc} during the run"
+                    self.say(f"{self.monitor_failure}; the team carries on without it")
             elif rc != 0 and self.failure is None:
                 c.reader.join(timeout=1.0)
                 tail = "\n".join(f"    {line}" for line in list(c.tail)[-10:])
@@ -270,7 +278,7 @@ class Launcher:
                 f"RMSE {idx['RMSE']:.4f}  ISE {idx['ISE']:.1f}  IAE {idx['IAE']:.1f}  final E "
                 f"{metrics['final_E']:.4f} m -> {self.out}/metrics.json"
             )
-        if self.failure:
+        if self.failure or self.monitor_failure:
             return 1
         if self.interrupted:
             return 130
@@ -294,13 +302,39 @@ class Launcher:
             time.sleep(0.05)
 
     # ------------------------------------------------------------ results
+    def _metrics_from_ground_truth(self) -> dict[str, Any] | None:
+        """E(t) and the indices from DIR/ground_truth.npz (no control data: that came from the monitor)."""
+        import numpy as np
+
+        from formation.formation_error import FormationGeometry
+        from formation.results import RunRecord
+
+        gt_path = self.out / "ground_truth.npz"
+        if not gt_path.exists():
+            return None
+        gt = np.load(gt_path)
+        order = [list(gt["robot_ids"]).index(r) for r in self.scenario.robot_ids]
+        geometry = FormationGeometry(self.scenario)
+        record = RunRecord.empty(self.scenario)
+        for t, states in zip(gt["time"], gt["states"]):
+            st = states[order]
+            record.add_ground_truth(float(t), st, geometry.errors(st[:, :2]))
+        record = record.finish()
+        m = record.metrics()
+        m["source"] = "ground_truth.npz (the monitor's results are missing)"
+        return m
+
     def merge_results(self, wall_s: float) -> dict[str, Any] | None:
         """metrics.json = the monitor's metrics + real-time and network figures from every process."""
         path = self.out / "metrics.json"
-        if not path.exists():
-            self.say("no metrics.json: the monitor wrote nothing")
-            return None
-        metrics = json.loads(path.read_text())
+        if path.exists() and self.monitor_failure is None:
+            metrics = json.loads(path.read_text())
+        else:
+            metrics = self._metrics_from_ground_truth()
+            if metrics is None:
+                self.say("no metrics.json: neither the monitor nor the plant wrote results")
+                return None
+            self.say("metrics.json computed from the plant's ground truth (the monitor's are missing)")
         diag = {}
         for c in self.children:
             f = self.out / "diag" / f"{c.name}.json"
@@ -312,7 +346,7 @@ class Launcher:
             "namespace": self.namespace,
             "wall_time_s": wall_s,
             "exit": "failed" if self.failure else ("interrupted" if self.interrupted else "ok"),
-            "failure": self.failure,
+            "failure": self.failure or self.monitor_failure,
         }
         metrics["realtime"] = {
             k: plant.get(k)
