@@ -289,11 +289,12 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--jobs", type=int, default=None, metavar="N", help="parallel runs (default: number of cores)")
     commands["sweep"] = _cmd_sweep
 
-    p = sub.add_parser("bench", help="print speed and latency figures (core, loop)")
+    p = sub.add_parser("bench", help="print speed and latency figures (core, loop, monitor)")
     p.add_argument(
         "what",
-        choices=["core", "loop"],
-        help="core: the in-process simulation; loop: latency and pacing of the networked team",
+        choices=["core", "loop", "monitor"],
+        help="core: the in-process simulation; loop: latency and pacing of the networked team; "
+        "monitor: whether the monitor keeps up with a 20-robot team at 100 Hz",
     )
     p.add_argument("--duration", type=float, default=None, metavar="S")
     commands["bench"] = _cmd_bench
