@@ -147,6 +147,33 @@ def _cmd_sweep(args: argparse.Namespace) -> int:
     return run_sweep(args.spec, args.out, clock=args.clock, networked=args.networked, jobs=args.jobs)
 
 
+def _cmd_view(args: argparse.Namespace) -> int:
+    from tools import viewer
+
+    try:
+        return viewer.view(args.target, web=args.web, port=args.port)
+    except viewer.ViewerError as exc:
+        print(f"formation view: {exc}", file=sys.stderr)
+        return 1
+
+
+def _cmd_snapshot(args: argparse.Namespace) -> int:
+    from tools import viewer
+
+    try:
+        w, h = (int(x) for x in args.size.lower().split("x"))
+    except ValueError:
+        print(f"formation snapshot: --size {args.size!r}: expected WIDTHxHEIGHT, e.g. 1600x900", file=sys.stderr)
+        return 2
+    try:
+        path = viewer.snapshot(args.target, args.png, width=w, height=h, timeout_s=args.timeout)
+    except viewer.ViewerError as exc:
+        print(f"formation snapshot: {exc}", file=sys.stderr)
+        return 1
+    print(f"wrote {path}")
+    return 0
+
+
 def _cmd_bench(args: argparse.Namespace) -> int:
     from tools import bench
 
@@ -288,6 +315,30 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--networked", action="store_true", help="lockstep: run every point as processes over Zenoh")
     p.add_argument("--jobs", type=int, default=None, metavar="N", help="parallel runs (default: number of cores)")
     commands["sweep"] = _cmd_sweep
+
+    p = sub.add_parser(
+        "view",
+        help="open a recording (native viewer with a display, or --web on 127.0.0.1)",
+        description="Open DIR/recording.rrd (or a .rrd file) in Rerun. Without a display, use --web: "
+        "it serves the web viewer on 127.0.0.1 and prints the URL (forward the port with "
+        "ssh -L to look from another machine).",
+    )
+    p.add_argument("target", type=Path, metavar="DIR|FILE")
+    p.add_argument("--web", action="store_true", help="serve the web viewer on 127.0.0.1 instead")
+    p.add_argument("--port", type=int, default=None, help="--web: the web viewer's port (default: a free one)")
+    commands["view"] = _cmd_view
+
+    p = sub.add_parser(
+        "snapshot",
+        help="render a PNG of a recording without a display (Rerun's headless viewer)",
+        description="Render DIR/recording.rrd (or a .rrd file) to a PNG with Rerun's headless viewer. "
+        "Needs Vulkan: on Debian, the package mesa-vulkan-drivers.",
+    )
+    p.add_argument("target", type=Path, metavar="DIR|FILE")
+    p.add_argument("--png", type=Path, required=True, metavar="FILE")
+    p.add_argument("--size", default="1600x900", metavar="WxH")
+    p.add_argument("--timeout", type=float, default=60.0, metavar="S")
+    commands["snapshot"] = _cmd_snapshot
 
     p = sub.add_parser("bench", help="print speed and latency figures (core, loop, monitor)")
     p.add_argument(
