@@ -83,11 +83,27 @@ class ControlLoop:
         self.wrong_sender = 0
         self.ages: dict[int, deque[float]] = {j: deque(maxlen=100_000) for j in hears}
         self.compute_s: deque[float] = deque(maxlen=100_000)
+        self.t0: float | None = None  # wall clock: the run's start instant
+        self.current_step = 0  # lockstep: the tick being waited for
 
     # ------------------------------------------------------------ inputs
+    def _plausible(self, kind: str, fields: dict[str, Any]) -> bool:
+        """A step outside the run, or further ahead than any sender can be, is a bad message (counted)."""
+        step = fields["step"]
+        if self.t0 is not None:  # wall clock: nobody is more than half a second ahead of the clock
+            limit = (time.time() - self.t0 + 0.5) * self.sched.physics_hz
+        else:  # lockstep: the plant and the neighbours are at most a share period ahead of this loop
+            limit = self.current_step + 2 * self.sched.control_steps * self.sched.share_every
+        if 0 <= step <= min(limit, self.sched.total_steps):
+            return True
+        self.shell.bus.reject("implausible_step", f"{kind} from robot {fields.get('robot')} with step {step}")
+        return False
+
     def _take(self, items, feed: bool) -> None:
         """Sort received items; with ``feed`` (wall clock) hand them to the core at once."""
         for kind, _env, fields, _arrival in items:
+            if not self._plausible(kind, fields):
+                continue
             if kind == "clock":
                 self.clock_steps.append(fields["step"])
                 continue
@@ -139,6 +155,7 @@ class ControlLoop:
         timeout = self.shell.args.lockstep_timeout
         for k in range(sched.ticks):
             step = sched.tick_step(k)
+            self.current_step = step
             want_sample = sched.latest_sensor_step(step)
             want_share = sched.expected_share_step(k)
             deadline = time.monotonic() + timeout
@@ -174,6 +191,7 @@ class ControlLoop:
 
     # ------------------------------------------------------------ wall clock
     def run_wall(self, t0: float) -> None:
+        self.t0 = t0
         sched = self.sched
         event_driven = sched.control_steps % sched.sensor_steps == 0
         h = sched.control_steps / sched.physics_hz

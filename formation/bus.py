@@ -136,19 +136,26 @@ class Bus:
         """Deliver every valid message of type ``expect`` on ``key`` to ``handler``."""
 
         def on_sample(sample: zenoh.Sample) -> None:
+            key = str(sample.key_expr)
             try:
                 env, fields = wire.decode(sample.payload.to_bytes(), expect)
             except wire.WireError as exc:
-                self._reject(exc.reason, f"{sample.key_expr}: {exc}")
+                self.reject(exc.reason, f"{key}: {exc}")
+                return
+            # a message about robot N travels on robot/N/...: anything else is rejected
+            robot = fields.get("robot")
+            if robot is not None and f"/robot/{robot}/" not in key:
+                self.reject("wrong_robot", f"{key}: message says robot {robot}")
                 return
             try:
                 handler(env, fields)
             except Exception as exc:  # a handler bug must not kill Zenoh's thread silently
-                self._reject("handler_error", f"{sample.key_expr}: {type(exc).__name__}: {exc}")
+                self.reject("handler_error", f"{sample.key_expr}: {type(exc).__name__}: {exc}")
 
         self._subscribers.append(self.session.declare_subscriber(key, on_sample))
 
-    def _reject(self, reason: str, detail: str) -> None:
+    def reject(self, reason: str, detail: str) -> None:
+        """Count (and at most once a second per reason, log) a message dropped as invalid."""
         with self._lock:
             self.rejected[reason] += 1
             now = time.monotonic()

@@ -24,7 +24,8 @@ class ScenarioError(ValueError):
 
 def fail(where: str, key: str, value: Any, problem: str) -> typing.NoReturn:
     """Raise a ScenarioError naming the place (``file: section``), the key and the value."""
-    path = f"{where}.{key}" if key else where
+    # "file.toml: section.key", or "file.toml: key" for a top-level key
+    path = (f"{where}.{key}" if ":" in where else f"{where}: {key}") if key else where
     raise ScenarioError(f"{path} = {value!r}: {problem}")
 
 

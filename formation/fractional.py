@@ -15,7 +15,8 @@ contiguous buffer written back to front, so the dot product needs no copy.
 Truncating the memory (the "short memory principle") costs accuracy: for D^q the neglected tail
 of a signal of size F is about |F w_L|/h^q with w_L ~ L^-(1+q) / Gamma(-q), so a window of
 L samples leaves an error of order F (L h)^-q / |Gamma(1-q)|, which for q = 0.22 decays very
-slowly (about 0.6 F at L h = 2 s). Use full memory for runs of tens of seconds.
+slowly (measured: 0.4 F to 0.7 F for a 2 s window, depending on the run's length). Use full
+memory for runs of tens of seconds.
 """
 
 from __future__ import annotations

@@ -92,7 +92,13 @@ def add_process_options(p: argparse.ArgumentParser) -> None:
 def add_fault_options(p: argparse.ArgumentParser) -> None:
     g = p.add_argument_group("network faults on every inter-robot link (more in the scenario's [network])")
     g.add_argument("--latency-ms", type=float, default=None, metavar="MS", help="added delay of every share")
-    g.add_argument("--jitter-ms", type=float, default=None, metavar="MS", help="delay jitter (uniform +-MS)")
+    g.add_argument(
+        "--jitter-ms",
+        type=float,
+        default=None,
+        metavar="MS",
+        help="delay jitter (distribution: the scenario's jitter_distribution, uniform +-MS by default)",
+    )
     g.add_argument("--loss", type=float, default=None, metavar="P", help="probability a share is lost")
 
 

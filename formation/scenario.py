@@ -92,8 +92,9 @@ class AgentSettings:
     """How a follower treats the age of its inputs (each input's age is known from its time stamp).
 
     ``stale_policy`` for a neighbour's message older than ``stale_after_ms``: ``"hold"`` uses it as
-    it is, ``"extrapolate"`` predicts it to now with the neighbour's shared velocity and acceleration
-    (``z + a v + a^2 u / 2``), ``"absent"`` leaves that neighbour out of the formation error. Past
+    it is, ``"extrapolate"`` predicts every input (whatever its age) to now with the neighbour's shared
+    velocity and acceleration (``z + a v + a^2 u / 2``), ``"absent"`` leaves that neighbour out of the
+    formation error. Past
     ``max_age_ms`` an input is never used. A follower with no usable path to the leader brings its
     robot to a controlled stop (deceleration at most ``stop_decel_mps2``) and resumes when data returns.
     """
@@ -352,6 +353,15 @@ def parse(data: dict, source: str) -> Scenario:
 
     gt = _check_keys(data.get("gains", {}), tuple(LAWS), f"{source}: gains")
     gains = {law: from_table(cls, gt.get(law, {}), f"{source}: gains.{law}") for law, (cls, _) in LAWS.items()}
+    h = 1.0 / rates.control_hz
+    k_s = gains["adfoftsmc"].k_s
+    require(
+        k_s * h < 0.5,
+        f"{source}: gains.adfoftsmc",
+        "k_s",
+        k_s,
+        f"k_s / control_hz must be < 0.5 (here {k_s * h:g}): the auto boundary layer needs k_s h < 0.5",
+    )
     plant = from_table(PlantSettings, data.get("plant", {}), f"{source}: plant")
     agent = from_table(AgentSettings, data.get("agent", {}), f"{source}: agent")
     robot_ids = (*(f.id for f in followers), leader.id)

@@ -159,7 +159,8 @@ class PlantCore:
                 self.set_torques(r, np.zeros(2))
                 self.zeroed[k] = True
                 self.watchdog_trips[r] += 1
-                age_ms = (self.step - self.last_command_step[k]) * self.h * 1000.0
+                last_t = self.last_command_step[k] / self.physics_hz
+                age_ms = (self.t_s - last_t) * 1000.0
                 _event(
                     self.events,
                     self.t_s,
@@ -167,6 +168,7 @@ class PlantCore:
                     "watchdog",
                     f"watchdog: robot {r} had no command for {age_ms:.0f} ms; torques zeroed",
                 )
+                self.events[-1]["last_command_t_s"] = last_t
 
     # ------------------------------------------------------------ physics
     def advance(self, n_steps: int) -> None:
@@ -270,6 +272,8 @@ class FollowerCore(_Receiver):
         self.law = make_law(name, scenario.gains[name], g.kappa(robot), self.h)
         self.started = False  # first step with a path to the leader done
         self.graph_hops = g.hops_from_leader()[robot]
+        self.max_hops = len(scenario.robot_ids)
+        self.announced = False  # the one optimistic share before the first data (see _brake)
         self.stopped = False
         self.waiting_steps = 0  # steps before the first path to the leader
         self.stopped_steps = 0
@@ -341,7 +345,12 @@ class FollowerCore(_Receiver):
         out = self.law.step(e, edot, coupling, abs_s)
         tau = torques_for_acceleration(state, out.u, self.params)
         command = WheelCommand(self.robot, step, now, tau)
-        share = SharedState(self.robot, step, sample.t_s, z, v, out.u_shared, out.S, 1 + min(hops))
+        # Hop counts can only grow along a cycle cut off from the leader ("count to infinity"); past
+        # the number of robots no simple path exists, so the cycle learns it has no path.
+        my_hops = 1 + min(hops)
+        share = SharedState(
+            self.robot, step, sample.t_s, z, v, out.u_shared, out.S, my_hops if my_hops <= self.max_hops else NO_PATH
+        )
         ages = {j: age for j, (_, age) in usable.items()}
         return FollowerStep(command, share, out, e, ages, out.u)
 
@@ -368,9 +377,11 @@ class FollowerCore(_Receiver):
             u = u * (s.stop_decel_mps2 / norm)
         tau = torques_for_acceleration(sample.state, u, self.params)
         command = WheelCommand(self.robot, step, now, tau)
-        # Before its first control step a follower announces its distance in the graph, so the team
-        # starts together instead of one hop at a time; once started, no path means NO_PATH.
-        hops = NO_PATH if self.started else self.graph_hops
+        # In its very first share a follower announces its distance in the graph, so the team starts
+        # together instead of one hop at a time; after that, no path means NO_PATH (a silent leader is
+        # noticed downstream within two control periods).
+        hops = self.graph_hops if not (self.started or self.announced) else NO_PATH
+        self.announced = True
         share = SharedState(self.robot, step, sample.t_s, z, v, u, _ZERO2, hops)
         ages = {j: age for j, (_, age) in usable.items()}
         return FollowerStep(command, share, None, np.zeros(2), ages, u)

@@ -83,6 +83,10 @@ class PlantProcess:
         if fields["robot"] != robot:
             self.commands_wrong_robot += 1
             return None
+        if not 0 <= fields["step"] <= self.core.step:
+            # a command answers a sample this plant already published: a later step is a bad message
+            self.shell.bus.reject("implausible_step", f"cmd for robot {robot} with step {fields['step']}")
+            return None
         self.core.receive_command(wire.command_from(fields))
         return robot
 

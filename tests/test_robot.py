@@ -166,12 +166,12 @@ def test_default_parameters_pass_the_check():
 
 
 def test_zero_head_offset_is_rejected():
-    with pytest.raises(ScenarioError, match=r"where\.head_offset_m = 0\.0"):
+    with pytest.raises(ScenarioError, match=r"where: head_offset_m = 0\.0"):
         from_table(RobotParams, {"head_offset_m": 0.0}, "where")
 
 
 def test_inertia_equal_to_m_d_squared_is_rejected():
-    with pytest.raises(ScenarioError, match=r"where\.inertia_kgm2") as info:
+    with pytest.raises(ScenarioError, match=r"where: inertia_kgm2") as info:
         from_table(RobotParams, {"inertia_kgm2": 0.032 * 0.04**2}, "where")
     assert "singular" in str(info.value)
 
@@ -188,11 +188,11 @@ def test_inertia_equal_to_m_d_squared_is_rejected():
     ],
 )
 def test_impossible_parameters_are_rejected_naming_the_key(key, value):
-    with pytest.raises(ScenarioError, match=rf"where\.{key} = "):
+    with pytest.raises(ScenarioError, match=rf"where: {key} = "):
         from_table(RobotParams, {key: value}, "where")
 
 
 def test_non_finite_head_offset_is_rejected():
     # every other length is required to be finite; d = inf makes Mbar's yaw entry -inf and eq. (12) 0/inf
-    with pytest.raises(ScenarioError, match=r"where\.head_offset_m"):
+    with pytest.raises(ScenarioError, match=r"where: head_offset_m"):
         from_table(RobotParams, {"head_offset_m": math.inf}, "where")

@@ -373,7 +373,10 @@ class Launcher:
             "safe_stops": {name: d.get("safe_stops") for name, d in agents.items()},
             "stale_inputs_used": {name: d.get("stale_used") for name, d in agents.items()},
             "unused_inputs": {name: d.get("unused_inputs") for name, d in agents.items()},
-            "rejected": {name: d.get("rejected", {}) for name, d in diag.items()},
+            "rejected": {
+                **{name: d.get("rejected", {}) for name, d in diag.items()},
+                "monitor": metrics.get("monitor", {}).get("rejected", {}),
+            },
             "ticks_skipped": {name: d.get("ticks_skipped") for name, d in diag.items() if "ticks_skipped" in d},
             "stale_policy": self.scenario.agent.stale_policy,
             "sample_period_s": 1.0 / self.scenario.rates.sensor_hz,

@@ -80,7 +80,11 @@ class Monitor:
                 self._on_diag(f["role"], f["body"])
                 continue
             robot = f["robot"]
-            if robot not in self.row:
+            if robot not in self.row or not 0 <= f["step"] <= self.sched.total_steps:
+                self.shell.bus.reject(
+                    "implausible_step" if robot in self.row else "unknown_robot",
+                    f"{kind} of robot {robot} at step {f['step']}",
+                )
                 continue
             if kind == "sensor":
                 self.samples.setdefault(f["step"], {})[robot] = np.array(f["state"])
@@ -189,7 +193,10 @@ class Monitor:
         while self.next_control_step < self.sched.total_steps:
             step = self.next_control_step
             cmds = self.commands.get(step)
-            if cmds is not None and len(cmds) == n:
+            # a share tick's row also waits for every follower's share (S, rho are sent after the command)
+            shares_due = self.sched.shares_at(step // cs)
+            have_shares = not shares_due or all(r in self.shares.get(step, {}) for r in self.followers)
+            if cmds is not None and len(cmds) == n and have_shares:
                 self._control(step, self.commands.pop(step), self.shares.pop(step, {}))
                 self.next_control_step += cs
             elif any(s > step + self.give_up_steps and len(v) == n for s, v in self.commands.items()):
@@ -242,7 +249,10 @@ class Monitor:
                 raise LockstepTimeout(
                     f"monitor: no complete sensor instant for {timeout:g} s (waiting for step {self.next_sample_step})"
                 )
-        self._take(self.shell.inbox.drain(0.3))  # the last commands and shares may still be in flight
+        # the last commands and shares may still be in flight: wait for them, briefly
+        deadline = time.monotonic() + 1.0
+        while self.next_control_step < sched.total_steps and time.monotonic() < deadline:
+            self._take(self.shell.inbox.drain(max(0.0, deadline - time.monotonic())))
         if self.shell.stopping:
             self._event(f"run stopped: {self.shell.stop_reason}", "WARN")
 
