@@ -8,6 +8,7 @@ import time
 import numpy as np
 
 from formation import scenario as scenario_mod
+from formation.messages import SensorSample, SharedState
 from formation.simulation import simulate
 from formation.team import FollowerCore, PlantCore
 
@@ -37,14 +38,17 @@ def bench_core(duration_s: float | None) -> None:
         sc = s.with_overrides(controller=c)
         for steps in (1000, 15000):
             agent = FollowerCore(sc, sc.followers[0].id)
-            from formation.messages import SensorSample, SharedState
-
+            cs = sc.rates.steps(sc.rates.control_hz)
+            hz = sc.rates.physics_hz
             z = np.zeros(2)
-            inputs = {j: SharedState(j, 0, 0.0, z, z, z, z) for j in agent.hears}
-            sample = SensorSample(agent.robot, 0, 0.0, np.array([0.1, 0.4, 0.0, 0.0, 0.0]))
+            state = np.array([0.1, 0.4, 0.0, 0.0, 0.0])
             t0 = time.perf_counter()
-            for _ in range(steps):
-                agent.step(sample, inputs)
+            for k in range(steps):  # one sample and one share per heard robot in, one step out
+                step = k * cs
+                agent.receive_sensor(SensorSample(agent.robot, step, step / hz, state))
+                for j in agent.hears:
+                    agent.receive_share(SharedState(j, step, step / hz, z, z, z, z, 0))
+                agent.step(step + cs)
             per = (time.perf_counter() - t0) / steps
             print(f"  {c:16s} {steps:6d} steps: {per * 1e6:6.1f} us per step")
 
