@@ -223,23 +223,27 @@ class TeamRecorder:
         )
         latency = [f"/network/{_link_name(s, r)}/latency_ms" for s, r in self.edges]
         loss = [f"/network/{_link_name(s, r)}/loss" for s, r in self.edges]
+        # Legends in the top-right corner: the transients the eye looks for are at the left.
+        legend = rrb.PlotLegend(corner=rrb.Corner2D.RightTop)
+
+        def ts(name: str, origin: str, contents: Any = "$origin/**") -> rrb.TimeSeriesView:
+            return rrb.TimeSeriesView(name=name, origin=origin, contents=contents, plot_legend=legend)
+
         series = rrb.Vertical(
-            rrb.TimeSeriesView(
-                name="Formation errors e_i (m)", origin="/errors", contents=["$origin/**", "- /errors/E"]
-            ),
-            rrb.TimeSeriesView(name="E(t) (m)", origin="/errors/E", contents="$origin"),
-            rrb.TimeSeriesView(name="Wheel torques (N m)", origin="/torques"),
+            ts("Formation errors e_i (m)", "/errors", ["$origin/**", "- /errors/E"]),
+            ts("E(t) (m)", "/errors/E", "$origin"),
+            ts("Wheel torques (N m)", "/torques"),
+            # control internals and the network's health share one slot: only one is looked at at a time
             rrb.Tabs(
-                rrb.TimeSeriesView(name="Adaptive gains rho", origin="/control/rho"),
-                rrb.TimeSeriesView(name="Sliding variables S", origin="/control/S"),
-                rrb.TimeSeriesView(name="Commanded u (m/s^2)", origin="/control/u"),
+                ts("Adaptive gains rho", "/control/rho"),
+                ts("Sliding variables S", "/control/S"),
+                ts("Commanded u (m/s^2)", "/control/u"),
+                ts("Link latency (ms)", "/network", latency or "$origin/**"),
+                ts("Link loss (fraction)", "/network", loss or "$origin/**"),
+                ts("Plant timing", "/plant"),
+                ts("Input ages (s)", "/input_ages"),
             ),
-            rrb.Tabs(
-                rrb.TimeSeriesView(name="Link latency (ms)", origin="/network", contents=latency or "$origin/**"),
-                rrb.TimeSeriesView(name="Link loss (fraction)", origin="/network", contents=loss or "$origin/**"),
-            ),
-            rrb.TimeSeriesView(name="Plant timing", origin="/plant"),
-            rrb.TimeSeriesView(name="Input ages (s)", origin="/input_ages"),
+            row_shares=[1, 1, 1, 1],
         )
         side = rrb.Vertical(
             scene,
@@ -250,7 +254,7 @@ class TeamRecorder:
             ),
             row_shares=[3, 1],
         )
-        return rrb.Blueprint(rrb.Horizontal(side, series, column_shares=[1, 1]), collapse_panels=True)
+        return rrb.Blueprint(rrb.Horizontal(side, series, column_shares=[3, 2]), collapse_panels=True)
 
     def _robot_colours(self) -> np.ndarray:
         colours = np.array([_FOLLOWER_COLOURS[i % len(_FOLLOWER_COLOURS)] for i in range(len(self.follower_ids))])
