@@ -120,6 +120,23 @@ def from_table(cls: type[T], table: Any, where: str, **fixed: Any) -> T:
     return obj
 
 
+def check_keys(table: Any, known: tuple[str, ...], where: str) -> dict:
+    """``table`` must be a table whose keys are all in ``known``; returns it."""
+    if not isinstance(table, dict):
+        fail(where, "", table, "expected a table")
+    for k in table:
+        if k not in known:
+            fail(where, k, table[k], f"unknown key (known keys: {', '.join(sorted(known))})")
+    return table
+
+
+def required(table: dict, key: str, where: str) -> Any:
+    """``table[key]``, or a ScenarioError naming the missing key."""
+    if key not in table:
+        raise ScenarioError(f"{where}: missing required key '{key}'")
+    return table[key]
+
+
 def require(condition: bool, where: str, key: str, value: Any, problem: str) -> None:
     """Range check helper for ``check()`` methods."""
     if not condition:

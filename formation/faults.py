@@ -49,7 +49,7 @@ from typing import Any
 
 import numpy as np
 
-from .config import ScenarioError, as_table, coerce, fail, from_table, require
+from .config import as_table, check_keys, coerce, fail, from_table, require, required
 
 CHANNELS = ("sensor", "actuation", "share")
 JITTER_DISTRIBUTIONS = ("uniform", "normal", "pareto")
@@ -292,21 +292,6 @@ def link_name(channel: str, sender: int, receiver: int) -> str:
 # ---------------------------------------------------------------- reading [network]
 
 
-def _check_keys(table: Any, known: tuple[str, ...], where: str) -> dict:
-    if not isinstance(table, dict):
-        fail(where, "", table, "expected a table")
-    for k in table:
-        if k not in known:
-            fail(where, k, table[k], f"unknown key (known keys: {', '.join(sorted(known))})")
-    return table
-
-
-def _required(table: dict, key: str, where: str) -> Any:
-    if key not in table:
-        raise ScenarioError(f"{where}: missing required key '{key}'")
-    return table[key]
-
-
 def _read_channel(table: dict, where: str) -> str:
     channel = coerce(str, table["channel"], where, "channel")
     require(channel in CHANNELS, where, "channel", channel, f"unknown channel (known: {', '.join(CHANNELS)})")
@@ -355,16 +340,16 @@ def parse_network(table: dict, where: str, robot_ids: tuple[int, ...]) -> Networ
     ``where`` prefixes every message (``"paper.toml: network"``). Unknown keys, impossible values, links that
     do not exist and empty outage windows raise :class:`~formation.config.ScenarioError` naming key and value.
     """
-    _check_keys(table, (*CHANNELS, "links", "outages"), where)
+    check_keys(table, (*CHANNELS, "links", "outages"), where)
     defaults = {c: from_table(LinkFaultSpec, table.get(c, {}), f"{where}.{c}") for c in CHANNELS}
 
     links: list[LinkOverride] = []
     seen: dict[Link, int] = {}
     for k, lt in enumerate(_array_of_tables(table, "links", where)):
         w = f"{where}.links[{k}]"
-        _check_keys(lt, ("channel", "sender", "receiver", *_SPEC_FIELDS), w)
+        check_keys(lt, ("channel", "sender", "receiver", *_SPEC_FIELDS), w)
         for key in ("channel", "sender", "receiver"):
-            _required(lt, key, w)
+            required(lt, key, w)
         channel = _read_channel(lt, w)
         sender = _read_robot(lt, "sender", w, robot_ids)
         receiver = _read_robot(lt, "receiver", w, robot_ids)
@@ -381,9 +366,9 @@ def parse_network(table: dict, where: str, robot_ids: tuple[int, ...]) -> Networ
     outages: list[Outage] = []
     for k, ot in enumerate(_array_of_tables(table, "outages", where)):
         w = f"{where}.outages[{k}]"
-        _check_keys(ot, ("channel", "robot", "sender", "receiver", "start_s", "end_s"), w)
-        start = coerce(float, _required(ot, "start_s", w), w, "start_s")
-        end = coerce(float, _required(ot, "end_s", w), w, "end_s")
+        check_keys(ot, ("channel", "robot", "sender", "receiver", "start_s", "end_s"), w)
+        start = coerce(float, required(ot, "start_s", w), w, "start_s")
+        end = coerce(float, required(ot, "end_s", w), w, "end_s")
         require(math.isfinite(start) and start >= 0, w, "start_s", start, "must be a finite time >= 0 (s)")
         require(start < end, w, "start_s", start, f"must be before end_s = {end!r} (an empty window)")
         channel = _read_channel(ot, w) if "channel" in ot else None

@@ -28,7 +28,7 @@ from importlib import resources
 from pathlib import Path
 from typing import Any
 
-from .config import ScenarioError, as_table, coerce, fail, from_table, require
+from .config import ScenarioError, as_table, check_keys, coerce, fail, from_table, require, required
 from .controllers import LAWS
 from .faults import NetworkSpec, parse_network
 from .graph import Graph
@@ -255,21 +255,6 @@ def _pose(value: Any, where: str, key: str) -> tuple[float, float, float]:
     return pose
 
 
-def _check_keys(table: Any, known: tuple[str, ...], where: str) -> dict:
-    if not isinstance(table, dict):
-        fail(where, "", table, "expected a table")
-    for k in table:
-        if k not in known:
-            fail(where, k, table[k], f"unknown key (known keys: {', '.join(sorted(known))})")
-    return table
-
-
-def _required(table: dict, key: str, where: str) -> Any:
-    if key not in table:
-        raise ScenarioError(f"{where}: missing required key '{key}'")
-    return table[key]
-
-
 def parse(data: dict, source: str) -> Scenario:
     """Validate a parsed TOML document; ``source`` (the file name) prefixes every message."""
     top = (
@@ -287,51 +272,51 @@ def parse(data: dict, source: str) -> Scenario:
         "agent",
         "network",
     )
-    _check_keys(data, top, source)
-    name = coerce(str, _required(data, "name", source), source, "name")
+    check_keys(data, top, source)
+    name = coerce(str, required(data, "name", source), source, "name")
     description = coerce(str, data.get("description", ""), source, "description")
-    rates = from_table(Rates, _required(data, "rates", source), f"{source}: rates")
-    duration = coerce(float, _required(data, "duration_s", source), source, "duration_s")
+    rates = from_table(Rates, required(data, "rates", source), f"{source}: rates")
+    duration = coerce(float, required(data, "duration_s", source), source, "duration_s")
     _check_duration(duration, rates, f"{source}: duration_s")
-    seed = coerce(int, _required(data, "seed", source), source, "seed")
+    seed = coerce(int, required(data, "seed", source), source, "seed")
     require(seed >= 0, source, "seed", seed, "must be >= 0")
     controller = coerce(str, data.get("controller", "adfoftsmc"), source, "controller")
     require(controller in LAWS, source, "controller", controller, f"unknown law (known: {', '.join(LAWS)})")
 
-    robot = from_table(RobotParams, _required(data, "robot", source), f"{source}: robot")
+    robot = from_table(RobotParams, required(data, "robot", source), f"{source}: robot")
 
     where = f"{source}: leader"
-    lt = _check_keys(
-        _required(data, "leader", source), ("id", "initial_pose", "reference", "tracking", *_PARAM_KEYS), where
+    lt = check_keys(
+        required(data, "leader", source), ("id", "initial_pose", "reference", "tracking", *_PARAM_KEYS), where
     )
     leader = LeaderSpec(
-        id=coerce(int, _required(lt, "id", where), where, "id"),
-        initial_pose=_pose(_required(lt, "initial_pose", where), where, "initial_pose"),
+        id=coerce(int, required(lt, "id", where), where, "id"),
+        initial_pose=_pose(required(lt, "initial_pose", where), where, "initial_pose"),
         params=_robot_params(lt, robot, where),
         reference=from_table(SinusoidReference, lt.get("reference", {}), f"{where}.reference"),
         tracking=from_table(TrackingGains, lt.get("tracking", {}), f"{where}.tracking"),
     )
 
-    ftables = _required(data, "followers", source)
+    ftables = required(data, "followers", source)
     if not isinstance(ftables, list) or not ftables:
         fail(source, "followers", ftables, "expected at least one [[followers]] table")
     followers = []
     seen = {leader.id: "leader"}
     for k, ft in enumerate(ftables):
         where = f"{source}: followers[{k}]"
-        _check_keys(ft, ("id", "initial_pose", "offset_m", "hears", *_PARAM_KEYS), where)
-        fid = coerce(int, _required(ft, "id", where), where, "id")
+        check_keys(ft, ("id", "initial_pose", "offset_m", "hears", *_PARAM_KEYS), where)
+        fid = coerce(int, required(ft, "id", where), where, "id")
         if fid in seen:
             fail(where, "id", fid, f"duplicate robot id (already used by the {seen[fid]})")
         seen[fid] = f"follower in followers[{k}]"
-        offset = coerce(tuple[float, float], _required(ft, "offset_m", where), where, "offset_m")
-        hears = coerce(tuple[int, ...], _required(ft, "hears", where), where, "hears")
+        offset = coerce(tuple[float, float], required(ft, "offset_m", where), where, "offset_m")
+        hears = coerce(tuple[int, ...], required(ft, "hears", where), where, "hears")
         require(len(hears) > 0, where, "hears", list(hears), "a follower must hear from at least one robot")
         require(len(set(hears)) == len(hears), where, "hears", list(hears), "lists a robot twice")
         followers.append(
             FollowerSpec(
                 fid,
-                _pose(_required(ft, "initial_pose", where), where, "initial_pose"),
+                _pose(required(ft, "initial_pose", where), where, "initial_pose"),
                 offset,
                 hears,
                 _robot_params(ft, robot, where),
@@ -351,7 +336,7 @@ def parse(data: dict, source: str) -> Scenario:
         where=f"{source}: followers",
     )
 
-    gt = _check_keys(data.get("gains", {}), tuple(LAWS), f"{source}: gains")
+    gt = check_keys(data.get("gains", {}), tuple(LAWS), f"{source}: gains")
     gains = {law: from_table(cls, gt.get(law, {}), f"{source}: gains.{law}") for law, (cls, _) in LAWS.items()}
     h = 1.0 / rates.control_hz
     k_s = gains["adfoftsmc"].k_s

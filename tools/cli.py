@@ -261,18 +261,9 @@ def build_parser() -> argparse.ArgumentParser:
         metavar="PORT",
         help="the launcher's Zenoh listen port on 127.0.0.1 (default: a free one); others connect to it",
     )
-    g = p.add_argument_group("the monitor's Rerun recording (default: DIR/recording.rrd, no viewer)")
-    g.add_argument("--no-rerun", action="store_true", help="write no recording")
-    g.add_argument(
-        "--rerun-serve",
-        type=int,
-        default=None,
-        metavar="PORT",
-        nargs="?",
-        const=9876,
-        help="serve the recording live on 127.0.0.1:PORT (default 9876); the monitor prints the URL",
-    )
-    g.add_argument("--rerun-connect", default=None, metavar="URL", help="stream to a Rerun viewer at URL")
+    from tools.monitor import add_recording_options
+
+    add_recording_options(p)
     commands["run"] = _cmd_run
 
     from formation.process import add_process_options

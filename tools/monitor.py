@@ -296,6 +296,28 @@ class Monitor:
         return record.save(self.shell.args.out)
 
 
+def add_recording_options(p: argparse.ArgumentParser) -> None:
+    """Where the monitor's Rerun recording goes; shared by ``formation monitor`` and ``formation run``."""
+    g = p.add_argument_group("the monitor's Rerun recording (default: DIR/recording.rrd; never a viewer)")
+    g.add_argument("--no-rerun", action="store_true", help="write no recording")
+    g.add_argument(
+        "--rerun-serve",
+        type=int,
+        default=None,
+        metavar="PORT",
+        nargs="?",
+        const=9876,
+        help="also serve the recording live over gRPC on 127.0.0.1:PORT (default 9876); the monitor "
+        "prints the URL to open",
+    )
+    g.add_argument(
+        "--rerun-connect",
+        default=None,
+        metavar="URL",
+        help="also stream to a Rerun viewer at URL (e.g. rerun+http://127.0.0.1:9876/proxy)",
+    )
+
+
 def add_arguments(p: argparse.ArgumentParser) -> None:
     p.add_argument(
         "--rerun-file",
@@ -304,22 +326,7 @@ def add_arguments(p: argparse.ArgumentParser) -> None:
         metavar="FILE",
         help="recording file (default: DIR/recording.rrd when --out DIR is given)",
     )
-    p.add_argument("--no-rerun", action="store_true", help="write no recording")
-    p.add_argument(
-        "--rerun-serve",
-        type=int,
-        default=None,
-        metavar="PORT",
-        nargs="?",
-        const=9876,
-        help="also serve the recording live over gRPC on 127.0.0.1:PORT (default 9876) and print the URL",
-    )
-    p.add_argument(
-        "--rerun-connect",
-        default=None,
-        metavar="URL",
-        help="also stream to a Rerun viewer at URL (e.g. rerun+http://127.0.0.1:9876/proxy)",
-    )
+    add_recording_options(p)
 
 
 def _recorder(args: argparse.Namespace, shell: ProcessShell) -> Any:
