@@ -60,6 +60,13 @@ class Monitor:
         self.t_now = 0.0  # newest simulated time seen, s
         self._events_seen: dict[str, int] = {}
         self._link_totals: dict[str, dict[str, float]] = {}
+        self._rejected_seen: dict[str, int] = {}
+        self._windows = sorted(
+            (when, f"fault window {edge} ({self._outage_text(o)}): {when:g} s")
+            for o in s.network.outages
+            for when, edge in ((o.start_s, "opens"), (o.end_s, "closes"))
+            if np.isfinite(when)
+        )
         self.log_lag_s: list[float] = []  # wall-clock runs: message sent -> logged
 
     @property
@@ -102,11 +109,26 @@ class Monitor:
         if self.recorder is not None:
             self.recorder.log_event(self.t_now if t_s is None else t_s, text, level)
 
+    @staticmethod
+    def _outage_text(o: Any) -> str:
+        parts = [
+            f"{k} {getattr(o, k)}" for k in ("channel", "robot", "sender", "receiver") if getattr(o, k) is not None
+        ]
+        return ", ".join(parts) or "every link"
+
     def _on_diag(self, role: str, body: dict[str, Any]) -> None:
         self.diag[role] = body
         if self.recorder is None:
             return
         t = self.t_now
+        rejected = body.get("rejected") if isinstance(body.get("rejected"), dict) else {}
+        total = sum(int(v) for v in rejected.values() if isinstance(v, int))
+        if total > self._rejected_seen.get(role, 0):
+            reasons = ", ".join(f"{k} {v}" for k, v in sorted(rejected.items()))
+            self._event(
+                f"{role} rejected {total - self._rejected_seen.get(role, 0)} message(s) ({reasons} so far)", "WARN"
+            )
+            self._rejected_seen[role] = total
         events = body.get("events") or []
         seen = self._events_seen.get(role, 0)
         for ev in events[seen:] if isinstance(events, list) else []:
@@ -185,6 +207,9 @@ class Monitor:
         self.t_now = max(self.t_now, t)
         if self.recorder is not None:
             self.recorder.log_ground_truth(t, states, errors)
+            while self._windows and self._windows[0][0] <= t:  # scheduled fault windows, as they pass
+                when, text = self._windows.pop(0)
+                self._event(text, "WARN", when)
 
     def _assemble_control(self) -> None:
         """Turn complete control ticks (every robot's command) into control rows, in step order."""
@@ -240,6 +265,9 @@ class Monitor:
         while not self.complete and not self.shell.stopping:
             self._take(self.shell.inbox.drain(0.2))
             if self.recorder is not None:
+                own = dict(self.shell.bus.rejected)
+                if sum(own.values()) > self._rejected_seen.get("monitor", 0):
+                    self._on_diag("monitor", {"rejected": own})
                 self.recorder.flush()
             if self.shell.clock == "wall" and time.time() > end_wall:
                 missing = (sched.sensor_samples * sched.sensor_steps - self.next_sample_step) // sched.sensor_steps
