@@ -178,6 +178,8 @@ class ControlLoop:
                 self.clock_steps.popleft()
             self._feed_until(step)
             self._run_step(k, step)
+            if (k + 1) % (sched.physics_hz // sched.control_steps) == 0:  # once per simulated second
+                self.send_diag("diag", {"role": self.shell.role, "body": self.diagnostics()})
 
     def _missing(self, want_sample: int, want_share: int | None) -> list[str]:
         """What tick's inputs have not arrived (raw: whether the network's faults let them through is

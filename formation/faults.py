@@ -605,7 +605,9 @@ class FaultInjector:
         """Pop every queued message delivered by ``now_s`` (s): (channel, sender, message), in delivery order."""
         out = []
         q = self._queue
-        while q and q[0][0] <= now_s:
+        # a tolerance far below one physics step: a delay of a whole number of periods is due at that
+        # tick, not one later through float rounding (t_send + delay vs. step / rate)
+        while q and q[0][0] <= now_s + 1e-12:
             _, _, channel, sender, message = heapq.heappop(q)
             out.append((channel, sender, message))
         return out

@@ -92,10 +92,11 @@ class RunRecord:
             "final_E": float(E[-1]) if E.size else None,
             "settling_time_s": metrics.settling_time(E, dt, band),
             "settling_band_m": band,
-            "max_abs_torque_Nm": float(np.abs(self.torques[:, follower_rows]).max()) if len(self.torques) else 0.0,
-            "max_abs_u_mps2": float(np.abs(u).max()) if len(u) else 0.0,
-            "u_total_variation_mps2": metrics.total_variation(u),
-            "max_rho": float(self.rho.max()) if len(self.rho) else 0.0,
+            # None, not 0, when the control was not recorded (metrics rebuilt from the ground truth)
+            "max_abs_torque_Nm": float(np.abs(self.torques[:, follower_rows]).max()) if len(self.torques) else None,
+            "max_abs_u_mps2": float(np.abs(u).max()) if len(u) else None,
+            "u_total_variation_mps2": metrics.total_variation(u) if len(u) else None,
+            "max_rho": float(self.rho.max()) if len(self.rho) else None,
         }
         out.update(self.extra)
         return out

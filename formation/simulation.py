@@ -56,7 +56,8 @@ def simulate(scenario: Scenario, progress: Progress | None = None) -> RunRecord:
                 plant.receive_command(out.command)
                 shares.append(out.share)
                 steps.append(out)
-            if sched.shares_at(tick):
+            # shares of the last tick would reach nobody's control step: the networked run drops them too
+            if sched.shares_at(tick) and tick < sched.ticks - 1:
                 for s in shares:
                     for i in listeners[s.robot]:
                         followers[i].receive_share(s)

@@ -49,7 +49,7 @@ def test_counted_drops_match_the_configured_bernoulli_rate():
     counters = share_counters(simulate(s))
     sent = sum(c["sent"] for c in counters.values())
     dropped = sum(c["dropped_random"] for c in counters.values())
-    assert sent == 6 * 30 * 100  # six share links, one share per control tick
+    assert sent == 6 * (30 * 100 - 1)  # six share links, one share per control tick but the last
     sigma = math.sqrt(sent * 0.2 * 0.8)
     assert abs(dropped - 0.2 * sent) < 4 * sigma, (dropped, sent)
 

@@ -345,7 +345,7 @@ class Launcher:
             "clock": self.clock,
             "namespace": self.namespace,
             "wall_time_s": wall_s,
-            "exit": "failed" if self.failure else ("interrupted" if self.interrupted else "ok"),
+            "exit": "failed" if self.failure or self.monitor_failure else ("interrupted" if self.interrupted else "ok"),
             "failure": self.failure or self.monitor_failure,
         }
         metrics["realtime"] = {
