@@ -173,7 +173,7 @@ class ControlLoop:
                         f"{self.shell.role}: tick {k} (t = {sched.seconds(step):.3f} s) waited "
                         f"{timeout:g} s for: {', '.join(what)}"
                     )
-                self._take(self.shell.inbox.drain(min(left, 0.5)), feed=False)
+                self._take(self.shell.inbox.drain(min(left, 0.5), want=len(missing) or 1), feed=False)
             while self.clock_steps and self.clock_steps[0] <= step:
                 self.clock_steps.popleft()
             self._feed_until(step)

@@ -121,11 +121,13 @@ class Inbox:
         self._cond = threading.Condition()
         self._items: deque[tuple[str, Any, dict[str, Any], float]] = deque()
         self.stopped = False
+        self._want = 1  # wake the main thread once this many items are queued
 
     def put(self, kind: str, env: Any, fields: dict[str, Any]) -> None:
         with self._cond:
             self._items.append((kind, env, fields, time.time()))
-            self._cond.notify()
+            if len(self._items) >= self._want:
+                self._cond.notify()
 
     def handler(self, kind: str):
         return lambda env, fields: self.put(kind, env, fields)
@@ -135,11 +137,21 @@ class Inbox:
             self.stopped = True
             self._cond.notify_all()
 
-    def drain(self, timeout: float | None) -> list[tuple[str, Any, dict[str, Any], float]]:
-        """Everything queued; waits up to ``timeout`` s for the first item (None: no wait)."""
+    def drain(self, timeout: float | None, want: int = 1) -> list[tuple[str, Any, dict[str, Any], float]]:
+        """Everything queued; waits up to ``timeout`` s (None: no wait) until ``want`` items are queued.
+
+        A lockstep loop that knows it needs n more messages passes ``want=n`` and is woken once, not
+        n times: on two cores, the wake-ups of eight processes are most of a lockstep tick's cost.
+        """
         with self._cond:
-            if not self._items and not self.stopped and timeout is not None and timeout > 0:
-                self._cond.wait(timeout)
+            if len(self._items) < want and not self.stopped and timeout is not None and timeout > 0:
+                self._want = max(1, want)
+                deadline = time.monotonic() + timeout
+                while len(self._items) < self._want and not self.stopped:
+                    left = deadline - time.monotonic()
+                    if left <= 0 or not self._cond.wait(left):
+                        break
+                self._want = 1
             items = list(self._items)
             self._items.clear()
             return items

@@ -155,7 +155,7 @@ class PlantProcess:
                     f"plant: no command for step {step} (t = {self.core.t_s:.3f} s) from robot(s) "
                     f"{', '.join(str(r) for r in sorted(missing))} after {self.shell.args.lockstep_timeout:g} s"
                 )
-            for kind, _env, fields, _arrival in self.shell.inbox.drain(min(left, 0.5)):
+            for kind, _env, fields, _arrival in self.shell.inbox.drain(min(left, 0.5), want=len(missing)):
                 robot = self._receive(kind, fields)
                 if robot is not None and fields["step"] == step:
                     missing.discard(robot)
