@@ -20,6 +20,17 @@ from .scenario import Scenario
 SETTLING_FRACTION = 0.05
 
 
+def finite_or_null(value: Any) -> Any:
+    """JSON has no NaN or infinity: a diverged run's indices are written as null."""
+    if isinstance(value, float) and not np.isfinite(value):
+        return None
+    if isinstance(value, dict):
+        return {k: finite_or_null(v) for k, v in value.items()}
+    if isinstance(value, (list, tuple)):
+        return [finite_or_null(v) for v in value]
+    return value
+
+
 @dataclass
 class RunRecord:
     scenario: Scenario
@@ -106,7 +117,7 @@ class RunRecord:
         out_dir = Path(out_dir)
         out_dir.mkdir(parents=True, exist_ok=True)
         m = metrics_override if metrics_override is not None else self.metrics()
-        (out_dir / "metrics.json").write_text(json.dumps(m, indent=2) + "\n")
+        (out_dir / "metrics.json").write_text(json.dumps(finite_or_null(m), indent=2) + "\n")
         np.savez_compressed(
             out_dir / "timeseries.npz",
             time=self.t,

@@ -41,6 +41,10 @@ def simulate(scenario: Scenario, progress: Progress | None = None) -> RunRecord:
     report_every = max(1, scenario.control_ticks // 50)
     while plant.step < total:
         if plant.step == next_sensor:
+            if "diverged_at_s" not in record.extra and plant.diverged():
+                # the indices will be inf/NaN; say when and who, so a sweep row explains itself
+                record.extra["diverged_at_s"] = plant.t_s
+                record.extra["diverged_robots"] = plant.diverged()
             for r, c in controllers.items():
                 c.receive_sensor(plant.sample(r))
             record.add_ground_truth(plant.t_s, plant.states, geometry.errors(plant.states[:, :2]))

@@ -192,6 +192,11 @@ class PlantCore:
         # model compares equal times exactly (350 * 0.001 != 350 / 1000 in floating point).
         return self.step / self.physics_hz
 
+    def diverged(self) -> list[int]:
+        """Robots whose state is no longer finite (a law gone unstable): a run cannot go on with them."""
+        bad = ~np.isfinite(self.states).all(axis=1)
+        return [self.robots[k] for k in np.nonzero(bad)[0]]
+
     def sample(self, robot: int) -> SensorSample:
         """The robot's state now, as its sensors report it (exact: no sensor noise is modelled)."""
         return SensorSample(robot, self.step, self.t_s, self.states[self._row[robot]].copy())

@@ -34,6 +34,10 @@ log = logging.getLogger("formation.plant")
 DIAG_PERIOD_S = 1.0
 
 
+class PlantDiverged(RuntimeError):
+    """A robot's state became non-finite: nothing sensible can be published any more."""
+
+
 def _percentile(values, q: float) -> float | None:
     return float(np.percentile(np.fromiter(values, float), q)) if len(values) else None
 
@@ -65,6 +69,13 @@ class PlantProcess:
 
     # ------------------------------------------------------------ shared pieces
     def _publish_samples(self) -> None:
+        bad = self.core.diverged()
+        if bad:
+            raise PlantDiverged(
+                f"plant: the state of robot(s) {', '.join(map(str, bad))} is no longer finite at "
+                f"t = {self.core.t_s:.3f} s: the control went unstable (see the robots' last "
+                "commands); stopping the run"
+            )
         now = time.time()
         self.published_wall[self.core.step] = now
         if len(self.published_wall) > 4096:  # keep only recent steps for latency matching

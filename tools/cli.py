@@ -137,6 +137,11 @@ def _process_command(module: str) -> Callable[[argparse.Namespace], int]:
         except LockstepTimeout as exc:
             print(f"formation {args.command}: {exc}", file=sys.stderr)
             return 3
+        except RuntimeError as exc:
+            if type(exc).__name__ != "PlantDiverged":
+                raise
+            print(f"formation {args.command}: {exc}", file=sys.stderr)
+            return 4
 
     return run
 

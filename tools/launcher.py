@@ -31,6 +31,7 @@ from typing import Any
 
 from formation.bus import Bus, make_config
 from formation.process import role_file
+from formation.results import finite_or_null
 from formation.scenario import Scenario
 
 START_DELAY_S = 1.0  # wall clock: t0 this far after the start message, so every process is waiting
@@ -348,6 +349,16 @@ class Launcher:
             "exit": "failed" if self.failure or self.monitor_failure else ("interrupted" if self.interrupted else "ok"),
             "failure": self.failure or self.monitor_failure,
         }
+        period_ms = 1000.0 / self.scenario.rates.sensor_hz
+        kept_up = self.clock != "wall" or (
+            (plant.get("overruns") or 0) == 0 and (plant.get("lateness_ms_p99") or 0.0) < period_ms
+        )
+        if not kept_up:
+            self.say(
+                f"WARNING: the machine did not keep up with real time (plant overruns {plant.get('overruns')}, "
+                f"lateness p99 {plant.get('lateness_ms_p99') or 0:.1f} ms against a {period_ms:g} ms period): "
+                "this run's numbers say more about the CPU than about the control"
+            )
         metrics["realtime"] = {
             k: plant.get(k)
             for k in (
@@ -363,6 +374,7 @@ class Launcher:
                 "commands_stale",
             )
         }
+        metrics["realtime"]["kept_up"] = kept_up
         links = {}
         for d in diag.values():
             links.update(d.get("links") or {})
@@ -384,7 +396,7 @@ class Launcher:
         metrics["events"] = sorted(
             (ev for d in diag.values() for ev in (d.get("events") or [])), key=lambda ev: ev.get("t_s", 0.0)
         )
-        path.write_text(json.dumps(metrics, indent=2) + "\n")
+        path.write_text(json.dumps(finite_or_null(metrics), indent=2) + "\n")
         return metrics
 
 
