@@ -189,39 +189,140 @@ def bench_loop(duration_s: float | None) -> None:
 
 
 def bench_monitor(duration_s: float | None, followers: int = 19) -> None:
-    """A wall-clock run of a large team with the Rerun recording on: does the monitor keep up?"""
+    """Does the monitor keep up with a 20-robot team at 100 Hz, recording to Rerun?
+
+    The team's traffic is replayed, at its real rate, from an in-process simulation of the team by
+    one publisher (this process), so that the measurement is the monitor's alone: on two cores the
+    22 processes of a real 20-robot team would be CPU-bound themselves (see the end of the output).
+    """
     import json
+    import subprocess
+    import sys
     import tempfile
+    import threading
+    import uuid
     from pathlib import Path
 
-    from tools.launcher import Launcher
+    from formation.bus import Bus, make_config
+    from formation.schedule import Schedule
+    from tools.launcher import free_port
     from tools.scenario_gen import team
 
     d = duration_s or 10.0
     s = team(followers).with_overrides(duration_s=d)
+    record = simulate(s)
+    sched = Schedule.of(s)
+    ns = f"bench-{uuid.uuid4().hex[:8]}"
+    port = free_port()
     with tempfile.TemporaryDirectory() as tmp:
         out = Path(tmp)
-        code = Launcher(s, out, "wall", echo=False).run()
-        m = json.loads((out / "metrics.json").read_text())
-        mon = m.get("monitor", {})
-        expected = int(round(d * s.rates.sensor_hz))
-        size = (out / "recording.rrd").stat().st_size / 1e6 if (out / "recording.rrd").exists() else 0.0
-        print(
-            f"Monitor, {len(s.robot_ids)} robots at {s.rates.sensor_hz} Hz, {d:g} s wall clock, recording on "
-            f"(exit {code}):"
-        )
-        print(
-            f"  sensor instants logged {m['samples']} of {expected}; incomplete instants dropped "
-            f"{mon.get('incomplete_samples')}; incomplete control ticks {mon.get('incomplete_ticks')}"
-        )
-        print(
-            f"  lag from a sample's send to the monitor handling it: p50 {mon.get('sample_lag_ms_p50'):.2f} ms, "
-            f"p99 {mon.get('sample_lag_ms_p99'):.2f} ms; recording {size:.1f} MB"
-        )
-        print(
-            f"  plant: achieved {m['realtime']['achieved_sensor_hz']:.1f} Hz, overruns {m['realtime']['overruns']}, "
-            f"lateness p99 {m['realtime']['lateness_ms_p99']:.2f} ms; final E {m['final_E']:.3f} m"
-        )
+        (out / "scenario.toml").write_text(s.to_toml())
+        bus = Bus("bench", ns, make_config([f"tcp/127.0.0.1:{port}"], []))
+        child = None
+        try:
+            send = {}
+            for r in s.robot_ids:
+                for kind, key in (
+                    ("sensor", bus.keys.sensor(r)),
+                    ("cmd", bus.keys.cmd(r)),
+                    ("share", bus.keys.share(r)),
+                ):
+                    send[kind, r] = bus.publisher(key)
+            send_start = bus.publisher(bus.keys.start, realtime=False)
+            up = threading.Event()
+
+            def on_alive(role: str, is_up: bool) -> None:
+                if is_up and role == "monitor":
+                    up.set()
+
+            bus.watch_alive(on_alive)
+            bus.declare_alive()
+            child = subprocess.Popen(
+                [
+                    sys.executable,
+                    "-m",
+                    "tools.cli",
+                    "monitor",
+                    "--scenario",
+                    str(out / "scenario.toml"),
+                    "--namespace",
+                    ns,
+                    "--clock",
+                    "wall",
+                    "--connect",
+                    f"tcp/127.0.0.1:{port}",
+                    "--out",
+                    str(out),
+                ],
+                stdout=subprocess.DEVNULL,
+                stderr=subprocess.DEVNULL,
+            )
+            if not up.wait(60):
+                raise RuntimeError("the monitor did not come up")
+            t0 = time.time() + 1.0
+            send_start("start", {"t0_wall_s": t0, "clock": "wall", "roles": ["monitor", "bench"]})
+            ids = s.robot_ids
+            followers_rows = {f.id: k for k, f in enumerate(s.followers)}
+            late = []
+            for k in range(sched.ticks):
+                step = sched.tick_step(k)
+                t = step / sched.physics_hz
+                wait = t0 + t - time.time()
+                if wait > 0:
+                    time.sleep(wait)
+                else:
+                    late.append(-wait)
+                for n, r in enumerate(ids):
+                    st = record.states[k]
+                    send["sensor", r]("sensor", {"robot": r, "step": step, "t_s": t, "state": st[n].tolist()})
+                    tau = record.torques[k][n].tolist()
+                    send["cmd", r]("cmd", {"robot": r, "step": step, "t_s": t, "mode": "torque", "tau": tau})
+                    row = followers_rows.get(r)
+                    z = [0.0, 0.0]
+                    S = record.S[k][row].tolist() if row is not None else z
+                    rho = record.rho[k][row].tolist() if row is not None else z
+                    send["share", r](
+                        "share",
+                        {
+                            "robot": r,
+                            "step": step,
+                            "t_s": t,
+                            "z": st[n, :2].tolist(),
+                            "vel": z,
+                            "u": z,
+                            "S": S,
+                            "rho": rho,
+                            "hops": 0,
+                        },
+                    )
+            child.wait(timeout=60)
+            m = json.loads((out / "metrics.json").read_text())
+            mon = m["monitor"]
+            size = (out / "recording.rrd").stat().st_size / 1e6
+            rate = 3 * len(ids) * s.rates.control_hz
+            print(
+                f"Monitor, {len(ids)} robots at {s.rates.sensor_hz} Hz ({rate} messages/s: sensor, cmd, share), "
+                f"{d:g} s, recording to a file:"
+            )
+            print(
+                f"  sensor instants logged {m['samples']} of {sched.sensor_samples}; incomplete instants dropped "
+                f"{mon['incomplete_samples']}; incomplete control ticks {mon['incomplete_ticks']}; "
+                f"rejected {sum(mon['rejected'].values())}"
+            )
+            print(
+                f"  lag from a sample's send to the monitor handling it: p50 {mon['sample_lag_ms_p50']:.2f} ms, "
+                f"p99 {mon['sample_lag_ms_p99']:.2f} ms; recording {size:.1f} MB"
+            )
+            print(f"  (the replaying publisher itself was late at {len(late)} of {sched.ticks} ticks)")
+        finally:
+            if child is not None and child.poll() is None:
+                child.kill()
+                child.wait()
+            bus.close()
+    print(
+        "A real 20-robot team is 22 processes: on this 2-core machine it does not keep up with 100 Hz "
+        "(run it with: formation scenario generate --followers 19 > t.toml; formation run --scenario t.toml)."
+    )
 
 
 def main(args: argparse.Namespace) -> int:
