@@ -149,7 +149,7 @@ def _process_command(module: str) -> Callable[[argparse.Namespace], int]:
 def _cmd_sweep(args: argparse.Namespace) -> int:
     from tools.sweep import run_sweep
 
-    return run_sweep(args.spec, args.out, clock=args.clock, networked=args.networked, jobs=args.jobs)
+    return run_sweep(args.spec, args.out, clock=args.clock, networked=args.networked, jobs=args.jobs, rerun=args.rerun)
 
 
 def _cmd_view(args: argparse.Namespace) -> int:
@@ -310,6 +310,7 @@ def build_parser() -> argparse.ArgumentParser:
     )
     p.add_argument("--networked", action="store_true", help="lockstep: run every point as processes over Zenoh")
     p.add_argument("--jobs", type=int, default=None, metavar="N", help="parallel runs (default: number of cores)")
+    p.add_argument("--rerun", action="store_true", help="also write DIR/runs/<point>/recording.rrd for every run")
     commands["sweep"] = _cmd_sweep
 
     p = sub.add_parser(

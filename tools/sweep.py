@@ -177,9 +177,9 @@ def point_scenario(base: Scenario, spec: SweepSpec, point: Point) -> Scenario:
     return dataclasses.replace(s, **changes)
 
 
-def _run_point(args: tuple[str, str, Point, str]) -> dict[str, Any]:
+def _run_point(args: tuple[str, str, Point, str, bool]) -> dict[str, Any]:
     """Worker: run one point in-process, write its files, return its row."""
-    base_text, spec_path, point, out = args
+    base_text, spec_path, point, out, rerun = args
     import tomllib as _tomllib
 
     spec = load_spec(Path(spec_path))
@@ -190,16 +190,21 @@ def _run_point(args: tuple[str, str, Point, str]) -> dict[str, Any]:
     record = simulate(s)
     run_dir = Path(out) / "runs" / point.id
     record.save(run_dir)
+    if rerun:
+        from tools.recording import record_run
+
+        record_run(record, run_dir / "recording.rrd")
     (run_dir / "scenario.toml").write_text(s.to_toml())
     return json.loads((run_dir / "metrics.json").read_text())
 
 
-def _run_networked(base: Scenario, spec: SweepSpec, point: Point, out: Path, clock: str) -> dict[str, Any]:
+def _run_networked(base: Scenario, spec: SweepSpec, point: Point, out: Path, clock: str, rerun: bool) -> dict[str, Any]:
     from tools.launcher import Launcher
 
     run_dir = out / "runs" / point.id
     s = point_scenario(base, spec, point)
-    code = Launcher(s, run_dir, clock, echo=False, extra_args={"monitor": ["--no-rerun"]}).run()
+    monitor = [] if rerun else ["--no-rerun"]
+    code = Launcher(s, run_dir, clock, echo=False, extra_args={"monitor": monitor}).run()
     if code != 0:
         raise RuntimeError(f"networked run {point.id} failed (exit {code}); see {run_dir}/logs")
     return json.loads((run_dir / "metrics.json").read_text())
@@ -237,8 +242,14 @@ def summarise(rows: list[dict[str, Any]]) -> list[dict[str, Any]]:
 
 
 def run_sweep(
-    spec_path: Path, out: Path, clock: str = "lockstep", networked: bool = False, jobs: int | None = None
+    spec_path: Path,
+    out: Path,
+    clock: str = "lockstep",
+    networked: bool = False,
+    jobs: int | None = None,
+    rerun: bool = False,
 ) -> int:
+    """Run (or resume) a sweep; ``rerun`` also writes each run's ``recording.rrd``."""
     spec = load_spec(spec_path)
     out = Path(out)
     out.mkdir(parents=True, exist_ok=True)
@@ -263,13 +274,13 @@ def run_sweep(
         jobs = jobs or os.cpu_count() or 1
         ctx = multiprocessing.get_context("spawn")  # never fork a process that may hold a Zenoh session
         with ctx.Pool(jobs) as pool:
-            args = [(base_text, str(spec.source), p, str(out)) for p in todo]
+            args = [(base_text, str(spec.source), p, str(out), rerun) for p in todo]
             for n, (p, m) in enumerate(zip(todo, pool.imap(_run_point, args)), 1):
                 done[p] = m
                 progress(n, len(todo))
     else:
         for n, p in enumerate(todo, 1):
-            done[p] = _run_networked(base, spec, p, out, clock)
+            done[p] = _run_networked(base, spec, p, out, clock, rerun)
             progress(n, len(todo))
     rows = [row(p, done[p]) for p in points]
     with open(out / "results.csv", "w", newline="") as f:
