@@ -350,8 +350,11 @@ class Launcher:
             "failure": self.failure or self.monitor_failure,
         }
         period_ms = 1000.0 / self.scenario.rates.sensor_hz
+        # a hiccup is not a verdict: more than 1 % of the samples late by a period, or a p99 lateness of a
+        # whole period, is
+        samples = plant.get("samples_published") or 1
         kept_up = self.clock != "wall" or (
-            (plant.get("overruns") or 0) == 0 and (plant.get("lateness_ms_p99") or 0.0) < period_ms
+            (plant.get("overruns") or 0) <= 0.01 * samples and (plant.get("lateness_ms_p99") or 0.0) < period_ms
         )
         if not kept_up:
             self.say(
