@@ -18,7 +18,17 @@ Start here:
   formation simulate --out runs/sim    the whole team in one process (reference simulation)
   formation reproduce --out runs/t1    the paper's Table 1, with figures
   formation run --out runs/team        the team as processes over Zenoh (plant, leader, agents, monitor)
-  formation bench core                 speed of the reference simulation
+  formation sweep examples/sweep-delay-loss.toml --out runs/sweep    network-fault experiments
+  formation view runs/team --web       look at a run's Rerun recording
+  formation bench core|loop|monitor    speed and latency figures
+
+By hand (e.g. on several hosts), every process in one namespace, then one start:
+  formation plant --namespace demo --listen tcp/127.0.0.1:7447 --out runs/demo
+  formation agent --robot 1 --namespace demo --connect tcp/127.0.0.1:7447     (one per follower)
+  formation leader --namespace demo --connect tcp/127.0.0.1:7447
+  formation monitor --namespace demo --connect tcp/127.0.0.1:7447 --out runs/demo
+  formation start --namespace demo --connect tcp/127.0.0.1:7447 \
+      --roles plant,leader,agent/1,agent/2,agent/3,agent/4,agent/5,monitor
 """
 
 
@@ -150,6 +160,13 @@ def _cmd_sweep(args: argparse.Namespace) -> int:
     from tools.sweep import run_sweep
 
     return run_sweep(args.spec, args.out, clock=args.clock, networked=args.networked, jobs=args.jobs, rerun=args.rerun)
+
+
+def _cmd_start(args: argparse.Namespace) -> int:
+    from tools.launcher import start_run
+
+    roles = [r.strip() for r in args.roles.split(",") if r.strip()]
+    return start_run(args.namespace, roles, args.clock, args.listen, args.connect, args.zenoh_config)
 
 
 def _cmd_view(args: argparse.Namespace) -> int:
@@ -312,6 +329,21 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--jobs", type=int, default=None, metavar="N", help="parallel runs (default: number of cores)")
     p.add_argument("--rerun", action="store_true", help="also write DIR/runs/<point>/recording.rrd for every run")
     commands["sweep"] = _cmd_sweep
+
+    p = sub.add_parser(
+        "start",
+        help="start a run whose processes were started by hand (waits for them)",
+        description="For processes started by hand (e.g. on several hosts): wait until every role "
+        "has declared itself in the namespace, then send the start message. Roles: plant "
+        "(or plant/<ids>), leader, agent/<id>, monitor.",
+    )
+    p.add_argument("--namespace", required=True)
+    p.add_argument("--roles", required=True, help="comma-separated, e.g. plant,leader,agent/1,agent/2,monitor")
+    p.add_argument("--clock", choices=["wall", "lockstep"], default="wall")
+    p.add_argument("--listen", action="append", default=[], metavar="ENDPOINT")
+    p.add_argument("--connect", action="append", default=[], metavar="ENDPOINT")
+    p.add_argument("--zenoh-config", type=Path, default=None, metavar="FILE")
+    commands["start"] = _cmd_start
 
     p = sub.add_parser(
         "view",

@@ -405,3 +405,46 @@ class Launcher:
 
 def default_out(scenario: Scenario) -> Path:
     return Path("runs") / f"{time.strftime('%Y%m%d-%H%M%S')}-{scenario.name}-{scenario.controller}"
+
+
+def start_run(
+    namespace: str,
+    roles: list[str],
+    clock: str,
+    listen: list[str],
+    connect: list[str],
+    config_file: Path | None = None,
+    timeout_s: float = READY_TIMEOUT_S,
+) -> int:
+    """``formation start``: for processes started by hand, wait for their tokens and start the run.
+
+    The same barrier as :class:`Launcher` without spawning anything: the run starts once every role
+    in ``roles`` has declared its liveliness token.
+    """
+    bus = Bus("launcher", namespace, make_config(listen, connect, config_file))
+    try:
+        alive: set[str] = set()
+        cond = threading.Condition()
+
+        def on_change(role: str, up: bool) -> None:
+            with cond:
+                (alive.add if up else alive.discard)(role)
+                cond.notify_all()
+
+        bus.watch_alive(on_change)
+        send_start = bus.publisher(bus.keys.start, realtime=False)
+        deadline = time.monotonic() + timeout_s
+        with cond:
+            while not set(roles) <= alive:
+                left = deadline - time.monotonic()
+                if left <= 0:
+                    print(f"[start] not ready after {timeout_s:g} s: {', '.join(sorted(set(roles) - alive))}")
+                    return 1
+                cond.wait(min(left, 0.5))
+        t0 = time.time() + (START_DELAY_S if clock == "wall" else 0.0)
+        send_start("start", {"t0_wall_s": t0, "clock": clock, "roles": list(roles)})
+        time.sleep(0.5)  # let the message leave before the session closes
+        print(f"[start] started {len(roles)} processes in namespace {namespace} ({clock} clock)")
+        return 0
+    finally:
+        bus.close()
