@@ -166,7 +166,7 @@ def _cmd_start(args: argparse.Namespace) -> int:
     from tools.launcher import start_run
 
     roles = [r.strip() for r in args.roles.split(",") if r.strip()]
-    return start_run(args.namespace, roles, args.clock, args.listen, args.connect, args.zenoh_config)
+    return start_run(args.namespace, roles, args.clock, args.listen, args.connect, args.zenoh_config, args.timeout)
 
 
 def _cmd_view(args: argparse.Namespace) -> int:
@@ -343,6 +343,7 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--listen", action="append", default=[], metavar="ENDPOINT")
     p.add_argument("--connect", action="append", default=[], metavar="ENDPOINT")
     p.add_argument("--zenoh-config", type=Path, default=None, metavar="FILE")
+    p.add_argument("--timeout", type=float, default=60.0, metavar="S", help="give up after S seconds (default 60)")
     commands["start"] = _cmd_start
 
     p = sub.add_parser(
