@@ -76,7 +76,8 @@ class ControlLoop:
         self.raw_samples: dict[int, SensorSample] = {}
         self.raw_shares: dict[int, dict[int, SharedState]] = {j: {} for j in hears}
         self.fed_share_step = {j: -1 for j in hears}
-        self.newest_sample_step = -1  # wall clock: the newest sample seen
+        self.newest_sample_step = -1  # the newest sample seen
+        self.newest_tick_sample = -1  # wall clock: the newest sample taken at a control instant
         self.clock_steps: deque[int] = deque()
         self.ticks_done = 0
         self.ticks_skipped = 0  # wall clock: a newer sample was already there
@@ -113,6 +114,8 @@ class ControlLoop:
                     continue
                 sample = wire.sensor_from(fields)
                 self.newest_sample_step = max(self.newest_sample_step, sample.step)
+                if sample.step % self.sched.control_steps == 0:
+                    self.newest_tick_sample = max(self.newest_tick_sample, sample.step)
                 if feed:
                     self.core.receive_sensor(sample)
                 else:
@@ -208,7 +211,7 @@ class ControlLoop:
             if event_driven:
                 # a control step runs on the arrival of the sample taken at a control instant
                 self._take(self.shell.inbox.drain(min(0.1, max(0.0, end_wall - now))), feed=True)
-                newest = self.newest_sample_step
+                newest = self.newest_tick_sample  # the sample taken at the control instant itself
                 if newest >= sched.tick_step(k_next):
                     k = newest // sched.control_steps
                     self.ticks_skipped += k - k_next

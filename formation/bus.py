@@ -109,7 +109,8 @@ class Bus:
         """A function ``send(msg_type, fields)`` putting validated-shape messages on ``key``.
 
         Real-time traffic (sensor, command, share, clock) uses priority REAL_TIME, express (no
-        batching) and congestion control DROP: a stale state is worth less than a fresh one.
+        batching) and congestion control BLOCK: nothing is lost on a healthy link (losses are injected
+        deliberately by the fault model; see docs/wire-contract.md for why not DROP).
         """
         if realtime:
             pub = self.session.declare_publisher(

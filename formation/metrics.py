@@ -30,10 +30,14 @@ def total_error(errors: np.ndarray) -> np.ndarray:
     return np.abs(errors).sum(axis=(-1, -2))
 
 
-def indices(E: np.ndarray, dt: float) -> dict[str, dict[str, float]]:
-    """RMSE, ISE, ITSE, ITAE, IAE of E sampled every ``dt`` s from t = 0, both conventions."""
+def indices(E: np.ndarray, dt: float, t: np.ndarray | None = None) -> dict[str, dict[str, float]]:
+    """RMSE, ISE, ITSE, ITAE, IAE of E sampled every ``dt`` s, both conventions.
+
+    ``t`` (s) are the sample instants when some are missing (a wall-clock monitor that lost an
+    instant); by default t_k = k dt. Each present sample stands for ``dt`` of the integral.
+    """
     E = np.asarray(E, dtype=float)
-    t = np.arange(E.shape[0]) * dt
+    t = np.arange(E.shape[0]) * dt if t is None else np.asarray(t, dtype=float)
     integral = {
         "ISE": float(np.sum(E**2) * dt),
         "ITSE": float(np.sum(t * E**2) * dt),
@@ -46,15 +50,18 @@ def indices(E: np.ndarray, dt: float) -> dict[str, dict[str, float]]:
     return {"paper": {"RMSE": rmse, **paper}, "integral": {"RMSE": rmse, **integral}}
 
 
-def settling_time(E: np.ndarray, dt: float, band: float) -> float | None:
-    """First time (s) after which E stays at or below ``band`` (m); None if it never settles."""
+def settling_time(E: np.ndarray, dt: float, band: float, t: np.ndarray | None = None) -> float | None:
+    """First time (s) after which E stays at or below ``band`` (m); None if it never settles.
+
+    ``t``: the sample instants (default k dt), as in :func:`indices`.
+    """
     above = np.nonzero(np.asarray(E) > band)[0]
     if above.size == 0:
         return 0.0
     last = int(above[-1])
     if last == len(E) - 1:
         return None
-    return (last + 1) * dt
+    return float(t[last + 1]) if t is not None else (last + 1) * dt
 
 
 def total_variation(u: np.ndarray) -> float:

@@ -99,9 +99,9 @@ class RunRecord:
             "duration_s": s.duration_s,
             "samples": int(E.size),
             "sample_period_s": dt,
-            "indices": metrics.indices(E, dt),
+            "indices": metrics.indices(E, dt, self.t),
             "final_E": float(E[-1]) if E.size else None,
-            "settling_time_s": metrics.settling_time(E, dt, band),
+            "settling_time_s": metrics.settling_time(E, dt, band, self.t),
             "settling_band_m": band,
             # None, not 0, when the control was not recorded (metrics rebuilt from the ground truth)
             "max_abs_torque_Nm": float(np.abs(self.torques[:, follower_rows]).max()) if len(self.torques) else None,

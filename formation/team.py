@@ -111,7 +111,7 @@ class PlantCore:
             return
         self.last_applied[k] = cmd.step
         if cmd.mode == "velocity":
-            self._velocity_targets[k] = (float(cmd.velocity[0]), float(cmd.velocity[1]))
+            self.set_velocity(cmd.robot, *cmd.velocity)
         else:
             self.set_torques(cmd.robot, cmd.tau)
         self.last_command_step[k] = self.step
@@ -156,7 +156,10 @@ class PlantCore:
         if late.any():
             for k in np.nonzero(late)[0]:
                 r = self.robots[k]
-                self.set_torques(r, np.zeros(2))
+                if k in self._velocity_targets:
+                    self.set_velocity(r, 0.0, 0.0)  # a velocity-commanded robot brakes to a stop
+                else:
+                    self.set_torques(r, np.zeros(2))
                 self.zeroed[k] = True
                 self.watchdog_trips[r] += 1
                 last_t = self.last_command_step[k] / self.physics_hz
@@ -278,6 +281,8 @@ class FollowerCore(_Receiver):
         self.started = False  # first step with a path to the leader done
         self.graph_hops = g.hops_from_leader()[robot]
         self.max_hops = len(scenario.robot_ids)
+        self.control_steps = scenario.rates.steps(scenario.rates.control_hz)
+        self.share_every = scenario.rates.control_hz // scenario.rates.share_hz
         self.announced = False  # the one optimistic share before the first data (see _brake)
         self.stopped = False
         self.waiting_steps = 0  # steps before the first path to the leader
@@ -295,10 +300,13 @@ class FollowerCore(_Receiver):
             if share is None:
                 continue
             age = now_s - share.t_s
-            if age * 1000.0 > s.max_age_ms:
+            # compare in whole physics steps: a float age of exactly max_age_ms would be dropped or kept
+            # depending on the absolute time (2490/1000 - 1990/1000 > 0.5)
+            age_ms = round(age * self.physics_hz) * 1000.0 / self.physics_hz
+            if age_ms > s.max_age_ms:
                 self.unused[j] += 1
                 continue
-            if age * 1000.0 > s.stale_after_ms:
+            if age_ms > s.stale_after_ms:
                 if s.stale_policy == "absent":
                     self.unused[j] += 1
                     continue
@@ -386,7 +394,8 @@ class FollowerCore(_Receiver):
         # together instead of one hop at a time; after that, no path means NO_PATH (a silent leader is
         # noticed downstream within two control periods).
         hops = self.graph_hops if not (self.started or self.announced) else NO_PATH
-        self.announced = True
+        if (step // self.control_steps) % self.share_every == 0:  # only a share that is sent counts
+            self.announced = True
         share = SharedState(self.robot, step, sample.t_s, z, v, u, _ZERO2, hops)
         ages = {j: age for j, (_, age) in usable.items()}
         return FollowerStep(command, share, None, np.zeros(2), ages, u)

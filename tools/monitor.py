@@ -117,6 +117,13 @@ class Monitor:
         return ", ".join(parts) or "every link"
 
     def _on_diag(self, role: str, body: dict[str, Any]) -> None:
+        """Diagnostics are free-form: one that does not have the expected shape is counted and dropped."""
+        try:
+            self._use_diag(role, body)
+        except (KeyError, TypeError, ValueError, IndexError, AttributeError) as exc:
+            self.shell.bus.reject("bad_diag", f"diag of {role}: {type(exc).__name__}: {exc}")
+
+    def _use_diag(self, role: str, body: dict[str, Any]) -> None:
         self.diag[role] = body
         if self.recorder is None:
             return

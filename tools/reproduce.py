@@ -14,6 +14,7 @@ from typing import Any
 
 from formation import scenario as scenario_mod
 from formation.metrics import PAPER_TABLE1
+from formation.results import finite_or_null
 from formation.simulation import simulate
 from tools.progress import Progress
 
@@ -107,7 +108,10 @@ def reproduce(out: Path, duration_s: float | None = None, seed: int | None = Non
     rows = table(results)
     (out / "table1.json").write_text(
         json.dumps(
-            {"scenario": base.name, "duration_s": base.duration_s, "seed": base.seed, "controllers": rows}, indent=2
+            finite_or_null(
+                {"scenario": base.name, "duration_s": base.duration_s, "seed": base.seed, "controllers": rows}
+            ),
+            indent=2,
         )
         + "\n"
     )

@@ -163,7 +163,14 @@ def point_scenario(base: Scenario, spec: SweepSpec, point: Point) -> Scenario:
     policy = params.pop("stale_policy", None)
     net = s.network
     if params:
-        net = dataclasses.replace(net, share=dataclasses.replace(net.share, **params))
+        # every inter-robot link: the channel's defaults and any per-link share override alike
+        links = tuple(
+            dataclasses.replace(o, settings=tuple({**dict(o.settings), **params}.items()))
+            if o.channel == "share"
+            else o
+            for o in net.links
+        )
+        net = dataclasses.replace(net, share=dataclasses.replace(net.share, **params), links=links)
         net.share.check(f"{spec.source}: grids")
     if point.outage and spec.outage is not None:
         from formation.faults import parse_network
@@ -208,6 +215,23 @@ def _run_networked(base: Scenario, spec: SweepSpec, point: Point, out: Path, clo
     if code != 0:
         raise RuntimeError(f"networked run {point.id} failed (exit {code}); see {run_dir}/logs")
     return json.loads((run_dir / "metrics.json").read_text())
+
+
+def _finished(run_dir: Path, s: Scenario) -> dict[str, Any] | None:
+    """The metrics of a run already in ``run_dir`` if it succeeded with this very scenario, else None
+    (a failed run, or one made from a different base, duration or setting, is run again)."""
+    try:
+        m = json.loads((run_dir / "metrics.json").read_text())
+        written = (run_dir / "scenario.toml").read_text()
+    except (FileNotFoundError, json.JSONDecodeError):
+        return None
+    if m.get("run", {}).get("exit", "ok") != "ok":
+        return None
+
+    def body(text: str) -> str:  # the first line names where the scenario was resolved from
+        return text.split("\n", 1)[1]
+
+    return m if body(written) == body(s.to_toml()) else None
 
 
 def row(point: Point, m: dict[str, Any]) -> dict[str, Any]:
@@ -259,9 +283,9 @@ def run_sweep(
     done: dict[Point, dict[str, Any]] = {}
     todo = []
     for p in points:
-        f = out / "runs" / p.id / "metrics.json"
-        if f.exists():
-            done[p] = json.loads(f.read_text())
+        m = _finished(out / "runs" / p.id, point_scenario(base, spec, p))
+        if m is not None:
+            done[p] = m
         else:
             todo.append(p)
     print(

@@ -68,7 +68,7 @@ def terminal(e: np.ndarray, power: float, patch: float) -> tuple[np.ndarray, np.
 
 
 def boundary_layer(rho_max: float, eta: float, k_s: float, h: float) -> float:
-    """Boundary-layer width phi tied to the control period so that the switching gain K h stays < 1.
+    """Boundary-layer width phi tied to the control period so that the switching gain K h stays <= 0.5.
 
     phi = max(0.05, (rho_max + eta) h / (0.5 - k_s h)): 0.05 at 1 kHz, about 0.11 at 100 Hz.
     """
