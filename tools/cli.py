@@ -113,7 +113,11 @@ def _cmd_run(args: argparse.Namespace) -> int:
 
     s = load_scenario(args)  # a bad scenario is rejected before any process starts
     out = args.out or default_out(s)
-    monitor = []
+    extra: dict[str, list[str]] = {}
+    if args.lockstep_timeout is not None:
+        for sub_name in ("plant", "agent", "leader", "monitor"):
+            extra[sub_name] = ["--lockstep-timeout", str(args.lockstep_timeout)]
+    monitor = list(extra.get("monitor", []))
     if args.no_rerun:
         monitor.append("--no-rerun")
     if args.rerun_serve is not None:
@@ -127,7 +131,7 @@ def _cmd_run(args: argparse.Namespace) -> int:
             out,
             args.clock,
             namespace=args.namespace,
-            extra_args={"monitor": monitor},
+            extra_args={**extra, "monitor": monitor},
             bridged=bridged,
             listen_port=args.port,
         )
@@ -269,6 +273,13 @@ def build_parser() -> argparse.ArgumentParser:
         help="output directory (default: runs/<time>-<scenario>-<controller>/)",
     )
     p.add_argument("--namespace", default=None, help="Zenoh key namespace (default: a fresh random one)")
+    p.add_argument(
+        "--lockstep-timeout",
+        type=float,
+        default=None,
+        metavar="S",
+        help="lockstep: a process that waits this long for an input fails, naming it (default 20 s)",
+    )
     p.add_argument(
         "--bridge",
         default=None,
