@@ -213,10 +213,6 @@ class ProcessShell:
             (self._alive.add if alive else self._alive.discard)(role)
             self._alive_cond.notify_all()
 
-    def alive_roles(self) -> set[str]:
-        with self._alive_cond:
-            return set(self._alive)
-
     # ------------------------------------------------------------ start barrier
     def wait_start(self, timeout_s: float = 60.0) -> StartInfo | None:
         """Declare readiness and block until the run starts (None if stopped or timed out)."""
