@@ -270,12 +270,14 @@ class Monitor:
         timeout = self.shell.args.lockstep_timeout
         self.last_progress = time.monotonic()
         while not self.complete and not self.shell.stopping:
-            self._take(self.shell.inbox.drain(0.2))
+            items = self.shell.inbox.drain(0.2)
+            self._take(items)
             if self.recorder is not None:
                 own = dict(self.shell.bus.rejected)
                 if sum(own.values()) > self._rejected_seen.get("monitor", 0):
                     self._on_diag("monitor", {"rejected": own})
-                self.recorder.flush()
+                if not items:  # idle: send what is buffered (busy, the recorder batches by itself)
+                    self.recorder.flush()
             if self.shell.clock == "wall" and time.time() > end_wall:
                 missing = (sched.sensor_samples * sched.sensor_steps - self.next_sample_step) // sched.sensor_steps
                 log.warning("monitor: run over with %d sensor instants not yet complete", missing)
