@@ -239,3 +239,27 @@ def test_view_web_serves_on_loopback_and_ends_its_child(run_dir):
     alive = [p for p in alive if viewer._is_alive(p)]
     assert not alive, f"rerun processes left running: {[p.pid for p in alive]}"
     _assert_all_ended(sorted(groups))
+
+
+def test_live_server_serves_on_loopback_and_leaves_nothing_behind():
+    import urllib.request
+
+    import psutil
+
+    from tools.viewer import LiveServer, free_port
+
+    server = LiveServer(free_port())
+    try:
+        assert server.web_url.startswith("http://127.0.0.1:")
+        with urllib.request.urlopen(f"http://127.0.0.1:{server.web_port}/", timeout=5) as r:
+            assert r.status == 200
+        pid = server._viewer.pid
+        listening = [
+            c
+            for c in psutil.net_connections("tcp")
+            if c.status == "LISTEN" and c.pid is not None and c.laddr.port in (server.web_port, server.grpc_port)
+        ]
+        assert listening and all(c.laddr.ip == "127.0.0.1" for c in listening)
+    finally:
+        server.stop()
+    assert not psutil.pid_exists(pid) or psutil.Process(pid).status() == psutil.STATUS_ZOMBIE

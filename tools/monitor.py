@@ -344,8 +344,8 @@ def add_recording_options(p: argparse.ArgumentParser) -> None:
         metavar="PORT",
         nargs="?",
         const=9876,
-        help="also serve the recording live over gRPC on 127.0.0.1:PORT (default 9876); the monitor "
-        "prints the URL to open",
+        help="also serve the run live on 127.0.0.1: Rerun's gRPC server on PORT (default 9876) and its web "
+        "viewer on PORT+1; the monitor prints the URL to open. The live view ends with the run",
     )
     g.add_argument(
         "--rerun-connect",
@@ -374,17 +374,24 @@ def _recorder(args: argparse.Namespace, shell: ProcessShell) -> Any:
         return None
     from tools.recording import TeamRecorder
 
+    connect = args.rerun_connect
+    server = None
+    if args.rerun_serve is not None:
+        if connect is not None:
+            raise SystemExit("monitor: give --rerun-serve or --rerun-connect, not both")
+        from tools.viewer import LiveServer
+
+        server = LiveServer(args.rerun_serve, args.rerun_serve + 1)
+        connect = server.grpc_url
+        log.info(
+            "live view: open %s (a native viewer: rerun %s); it ends with the run, the recording stays in the file",
+            server.web_url,
+            server.grpc_url,
+        )
     rec = TeamRecorder(
-        shell.scenario,
-        path=path,
-        serve_grpc_port=args.rerun_serve,
-        connect_url=args.rerun_connect,
-        recording_id=args.namespace,
-        wall_time=shell.clock == "wall",
+        shell.scenario, path=path, connect_url=connect, recording_id=args.namespace, wall_time=shell.clock == "wall"
     )
-    url = getattr(rec, "serve_url", None)
-    if url:
-        log.info("live recording: open %s in a Rerun viewer (e.g. rerun %s)", url, url)
+    rec.live_server = server  # stopped by main() after the recorder is closed
     return rec
 
 
@@ -410,4 +417,6 @@ def main(args: argparse.Namespace) -> int:
         finally:
             if recorder is not None:
                 recorder.close()
+                if recorder.live_server is not None:
+                    recorder.live_server.stop()
             shell.close()

@@ -444,6 +444,41 @@ def web_viewer_url(http_port: int, grpc_port: int) -> str:
     return f"http://{LOOPBACK}:{http_port}/?url={source}"
 
 
+class LiveServer:
+    """Rerun's gRPC server and web viewer on 127.0.0.1, for a recording that is still being written.
+
+    ``grpc_url`` is where a recorder connects; ``web_url`` what a person opens. :meth:`stop` ends the
+    server's whole process group (it is started in a session of its own).
+    """
+
+    def __init__(self, grpc_port: int, web_port: int | None = None) -> None:
+        self.grpc_port = int(grpc_port)
+        self.web_port = int(web_port) if web_port is not None else free_port()
+        self._output = tempfile.TemporaryFile()
+        args = [
+            rerun_executable(),
+            "--serve-web",
+            "--bind",
+            LOOPBACK,
+            "--port",
+            self.grpc_port,
+            "--web-viewer-port",
+            self.web_port,
+        ]
+        self._viewer = _Viewer(args, self._output)
+        if not _wait_http(self._viewer, f"http://{LOOPBACK}:{self.web_port}/", WEB_READY_TIMEOUT_S):
+            why = "exited" if not self._viewer.running() else f"did not answer within {WEB_READY_TIMEOUT_S:g} s"
+            tail = _tail(self._output)
+            self.stop()
+            raise ViewerError(f"Rerun's live web viewer on 127.0.0.1:{self.web_port} {why}:\n{tail}")
+        self.grpc_url = f"rerun+http://{LOOPBACK}:{self.grpc_port}/proxy"
+        self.web_url = web_viewer_url(self.web_port, self.grpc_port)
+
+    def stop(self) -> None:
+        self._viewer.stop()
+        self._output.close()
+
+
 def view(target: Path, web: bool = False, port: int | None = None) -> int:
     """Open the recording ``target`` (a ``.rrd`` file or a run directory) for a person; returns an exit code.
 
