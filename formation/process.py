@@ -40,17 +40,24 @@ class LockstepTimeout(RuntimeError):
     """A lockstep wait ran out: the message names what was missing."""
 
 
-def add_process_options(p: argparse.ArgumentParser) -> None:
+def add_scenario_options(p: argparse.ArgumentParser, default: str = "paper-100hz") -> None:
+    """--scenario, --controller, --duration, --seed and the fault options: every command that runs a team."""
+    from .controllers import LAWS
+
     p.add_argument(
         "--scenario",
-        default="paper-100hz",
+        default=default,
         metavar="NAME|FILE",
-        help="built-in scenario or TOML file (default: paper-100hz)",
+        help=f"built-in scenario name (paper, paper-100hz) or a TOML file (default: {default})",
     )
-    p.add_argument("--controller", default=None, help="formation law (default: the scenario's)")
-    p.add_argument("--duration", type=float, default=None, metavar="S")
-    p.add_argument("--seed", type=int, default=None, metavar="N")
+    p.add_argument("--controller", default=None, choices=list(LAWS), help="formation law (default: the scenario's)")
+    p.add_argument("--duration", type=float, default=None, metavar="S", help="run length in seconds")
+    p.add_argument("--seed", type=int, default=None, metavar="N", help="seed of the disturbances and faults")
     add_fault_options(p)
+
+
+def add_process_options(p: argparse.ArgumentParser) -> None:
+    add_scenario_options(p)
     p.add_argument("--namespace", default="default", help="run namespace: keys live under formation/<namespace>/")
     p.add_argument(
         "--clock",

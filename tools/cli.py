@@ -7,7 +7,7 @@ import sys
 from collections.abc import Callable, Sequence
 
 from formation.config import ScenarioError
-from formation.process import add_fault_options
+from formation.process import add_scenario_options
 
 DESCRIPTION = """\
 Distributed formation control of wheeled robots (ADFOFTSMC and two baselines), run in one
@@ -30,24 +30,6 @@ By hand (e.g. on several hosts), every process in one namespace, then one start:
   formation start --namespace demo --connect tcp/127.0.0.1:7447 \
       --roles plant,leader,agent/1,agent/2,agent/3,agent/4,agent/5,monitor
 """
-
-
-def add_scenario_options(p: argparse.ArgumentParser, default: str) -> None:
-    p.add_argument(
-        "--scenario",
-        default=default,
-        metavar="NAME|FILE",
-        help=f"built-in scenario name (paper, paper-100hz) or a TOML file (default: {default})",
-    )
-    p.add_argument(
-        "--controller",
-        default=None,
-        choices=["adfoftsmc", "adfoftsmc-paper", "dsmc", "soca"],
-        help="formation law (default: the scenario's)",
-    )
-    p.add_argument("--duration", type=float, default=None, metavar="S", help="run length in seconds")
-    p.add_argument("--seed", type=int, default=None, metavar="N", help="seed of the disturbances and faults")
-    add_fault_options(p)
 
 
 def load_scenario(args: argparse.Namespace):

@@ -45,6 +45,31 @@ def free_port() -> int:
         return s.getsockname()[1]
 
 
+class RoleWatch:
+    """The roles whose liveliness tokens a session sees: the start barrier of a run."""
+
+    def __init__(self, bus: Bus):
+        self.alive: set[str] = set()
+        self._cond = threading.Condition()
+        bus.watch_alive(self._on_change)
+
+    def _on_change(self, role: str, up: bool) -> None:
+        with self._cond:
+            (self.alive.add if up else self.alive.discard)(role)
+            self._cond.notify_all()
+
+    def wait(self, roles: set[str], timeout_s: float, abort=None) -> set[str]:
+        """Block until every role is up; returns the roles still missing (empty: all up). ``abort()``
+        is polled every 0.1 s and ends the wait early when it returns True."""
+        deadline = time.monotonic() + timeout_s
+        with self._cond:
+            while not roles <= self.alive:
+                if (abort is not None and abort()) or time.monotonic() > deadline:
+                    break
+                self._cond.wait(0.1)
+            return set(roles) - self.alive
+
+
 @dataclass
 class Child:
     role: str
@@ -164,28 +189,17 @@ class Launcher:
 
     # ------------------------------------------------------------ phases
     def _wait_ready(self, bus: Bus) -> None:
-        alive: set[str] = set()
-        cond = threading.Condition()
-
-        def on_change(role: str, up: bool) -> None:
-            with cond:
-                (alive.add if up else alive.discard)(role)
-                cond.notify_all()
-
-        bus.watch_alive(on_change)
         want = {c.role for c in self.children} | set(self.external_roles())
         if self.external_roles():
             self.say(f"waiting for {', '.join(self.external_roles())} (started elsewhere) on tcp/127.0.0.1:{self.port}")
-        deadline = time.monotonic() + READY_TIMEOUT_S
-        with cond:
-            while not want <= alive:
-                self._check_children(before_start=True)
-                if self.failure or self.interrupted:
-                    return
-                if time.monotonic() > deadline:
-                    self.failure = f"not ready after {READY_TIMEOUT_S:g} s: {', '.join(sorted(want - alive))}"
-                    return
-                cond.wait(0.1)
+
+        def abort() -> bool:
+            self._check_children(before_start=True)
+            return bool(self.failure or self.interrupted)
+
+        missing = RoleWatch(bus).wait(want, READY_TIMEOUT_S, abort)
+        if missing and self.failure is None and not self.interrupted:
+            self.failure = f"not ready after {READY_TIMEOUT_S:g} s: {', '.join(sorted(missing))}"
 
     def _check_children(self, before_start: bool = False) -> bool:
         """True when every child has exited; sets ``failure`` on the first abnormal exit."""
@@ -423,24 +437,12 @@ def start_run(
     """
     bus = Bus("launcher", namespace, make_config(listen, connect, config_file))
     try:
-        alive: set[str] = set()
-        cond = threading.Condition()
-
-        def on_change(role: str, up: bool) -> None:
-            with cond:
-                (alive.add if up else alive.discard)(role)
-                cond.notify_all()
-
-        bus.watch_alive(on_change)
+        watch = RoleWatch(bus)
         send_start = bus.publisher(bus.keys.start, realtime=False)
-        deadline = time.monotonic() + timeout_s
-        with cond:
-            while not set(roles) <= alive:
-                left = deadline - time.monotonic()
-                if left <= 0:
-                    print(f"[start] not ready after {timeout_s:g} s: {', '.join(sorted(set(roles) - alive))}")
-                    return 1
-                cond.wait(min(left, 0.5))
+        missing = watch.wait(set(roles), timeout_s)
+        if missing:
+            print(f"[start] not ready after {timeout_s:g} s: {', '.join(sorted(missing))}")
+            return 1
         t0 = time.time() + (START_DELAY_S if clock == "wall" else 0.0)
         send_start("start", {"t0_wall_s": t0, "clock": clock, "roles": list(roles)})
         time.sleep(0.5)  # let the message leave before the session closes
