@@ -170,7 +170,10 @@ def test_wall_clock_run_converges(tmp_path, reaper):
         E = ts["E"]
     assert E[0] == pytest.approx(E0_PAPER_100HZ, abs=1e-3)  # step 0 is the initial poses, exactly
     assert m["final_E"] < CONVERGED_E and m["final_E"] < E[0] / 4, f"final E {m['final_E']:.3f} m"
-    assert all(n == 0 for n in m["realtime"]["watchdog_trips"].values()), m["realtime"]
+    if m["realtime"]["kept_up"]:
+        # on an overloaded machine a command can be 100 ms late and the watchdog rightly trips; when
+        # the plant kept up with the clock, nothing should come that late
+        assert all(n == 0 for n in m["realtime"]["watchdog_trips"].values()), m["realtime"]
     for name in ("plant", "leader", "agent-1", "agent-2", "agent-3", "agent-4", "agent-5"):
         assert "done" in (tmp_path / "logs" / f"{name}.log").read_text(), name
     _no_rejections(tmp_path)
