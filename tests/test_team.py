@@ -215,8 +215,13 @@ def test_killed_agent_stops_the_run_and_trips_the_watchdog(tmp_path, reaper):
     assert m["run"]["exit"] == "failed" and "agent-3" in m["run"]["failure"]
     plant = read_json(tmp_path / "diag" / "plant.json")
     assert plant["watchdog_trips"]["3"] >= 1, plant
-    assert all(n == 0 for r, n in plant["watchdog_trips"].items() if r != "3"), plant["watchdog_trips"]
     trips = _watchdog_events(plant, 3)
+    # the others keep being commanded until the launcher stops the run (0.4 s after the death): if
+    # their agents stop before the plant during teardown, their trips come only after that
+    for r in s.robot_ids:
+        if r != 3:
+            early = [ev for ev in _watchdog_events(plant, r) if ev["t_s"] < trips[0]["t_s"] + 0.25]
+            assert not early, (r, early)
     assert trips and "robot 3" in trips[0]["text"] and "no command" in trips[0]["text"], plant["events"]
     t_trip = trips[0]["t_s"]
     # The plant does not record which command of robot 3 came last, nor when. Two estimates of its
