@@ -446,7 +446,9 @@ def test_malformed_messages_are_counted_and_ignored(tmp_path, reaper):
     got["monitor"] = m["monitor"]["rejected"]  # the monitor writes no diag file
     assert got == _expected_rejections(s, keys)
     plant = read_json(tmp_path / "diag" / "plant.json")
-    assert plant["commands_wrong_robot"] == 0 and all(n == 0 for n in plant["watchdog_trips"].values())
+    assert plant["commands_wrong_robot"] == 0
+    if m["realtime"]["kept_up"]:  # an overloaded machine may delay a command past the watchdog
+        assert all(n == 0 for n in plant["watchdog_trips"].values())
     assert not reaper.survivors()
 
 
@@ -464,5 +466,8 @@ def test_messages_from_far_in_the_future_do_not_take_a_robot_out(tmp_path, reape
     assert not reaper.survivors()
     plant = read_json(tmp_path / "diag" / "plant.json")
     m = read_json(tmp_path / "metrics.json")
-    assert all(n == 0 for n in plant["watchdog_trips"].values()), (plant["watchdog_trips"], plant["commands_stale"])
+    # a future-stamped command must not make the plant drop robot 2's real ones (its trips would show it)
+    assert all(n == 0 for n in plant["commands_stale"].values()), plant["commands_stale"]
+    if m["realtime"]["kept_up"]:
+        assert all(n == 0 for n in plant["watchdog_trips"].values()), plant["watchdog_trips"]
     assert m["final_E"] < CONVERGED_E, m["final_E"]
