@@ -26,7 +26,7 @@ import tomllib
 from dataclasses import dataclass, field
 from importlib import resources
 from pathlib import Path
-from typing import Any
+from typing import Any, ClassVar
 
 from .config import ScenarioError, as_table, check_keys, coerce, fail, from_table, require, required
 from .controllers import LAWS
@@ -104,6 +104,11 @@ class AgentSettings:
     max_age_ms: float = 500.0
     stop_decel_mps2: float = 1.0
     stop_gain_per_s: float = 4.0  # braking law u = -gain * v, saturated at stop_decel_mps2
+    # |u| of the formation law is capped at this (m/s^2; inf: no cap): an effort budget for fair
+    # comparisons between laws, and a bound on what an unstable law can ask of the robot
+    max_accel_mps2: float = math.inf
+
+    INFINITE_OK: ClassVar[tuple[str, ...]] = ("max_accel_mps2",)
 
     def check(self, where: str) -> None:
         require(
@@ -123,6 +128,7 @@ class AgentSettings:
         )
         require(self.stop_decel_mps2 > 0, where, "stop_decel_mps2", self.stop_decel_mps2, "must be > 0")
         require(self.stop_gain_per_s > 0, where, "stop_gain_per_s", self.stop_gain_per_s, "must be > 0")
+        require(self.max_accel_mps2 > 0, where, "max_accel_mps2", self.max_accel_mps2, "must be > 0 (inf: no cap)")
 
 
 @dataclass(frozen=True)

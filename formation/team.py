@@ -288,6 +288,7 @@ class FollowerCore(_Receiver):
         self.waiting_steps = 0  # steps before the first path to the leader
         self.stopped_steps = 0
         self.safe_stops = 0
+        self.saturated_steps = 0  # steps where max_accel_mps2 capped the law's u
         self.stale_used = {j: 0 for j in self.hears}
         self.unused = {j: 0 for j in self.hears}  # too old (or stale under "absent")
 
@@ -356,6 +357,15 @@ class FollowerCore(_Receiver):
         e, edot = local_formation_error(z, v, self.offset, nbrs, lead)
         self.law.kappa = float(len(usable))  # kappa_i = d_i + b_i over the inputs actually used
         out = self.law.step(e, edot, coupling, abs_s)
+        cap = self.settings.max_accel_mps2
+        if cap < math.inf:
+            norm = math.hypot(out.u[0], out.u[1])
+            if norm > cap:  # the effort budget: scale, keeping the direction
+                shared_is_u = out.u_shared is out.u
+                out.u = out.u * (cap / norm)
+                if shared_is_u:  # neighbours couple to what this robot really does
+                    out.u_shared = out.u
+                self.saturated_steps += 1
         tau = torques_for_acceleration(state, out.u, self.params)
         command = WheelCommand(self.robot, step, now, tau)
         # Hop counts can only grow along a cycle cut off from the leader ("count to infinity"); past
@@ -405,6 +415,7 @@ class FollowerCore(_Receiver):
             "waiting_steps": self.waiting_steps,
             "stopped_steps": self.stopped_steps,
             "safe_stops": self.safe_stops,
+            "saturated_steps": self.saturated_steps,
             "stale_used": {str(j): n for j, n in self.stale_used.items()},
             "unused_inputs": {str(j): n for j, n in self.unused.items()},
             "out_of_order": self.out_of_order,

@@ -253,3 +253,18 @@ def test_law_registry():
     for name, (gains_cls, law_cls) in LAWS.items():
         law = make_law(name, gains_cls(), 2.0, 0.01)
         assert isinstance(law, law_cls) and law.name == name and law.kappa == 2.0
+
+
+def test_an_effort_budget_caps_every_laws_acceleration():
+    import dataclasses as _dc
+
+    from formation import scenario as _sc
+    from formation.simulation import simulate as _simulate
+
+    for law in ("soca", "dsmc", "adfoftsmc", "adfoftsmc-paper"):
+        s = _sc.load("paper-100hz").with_overrides(controller=law, duration_s=3.0)
+        free = _simulate(s)
+        capped = _simulate(_dc.replace(s, agent=_dc.replace(s.agent, max_accel_mps2=2.0)))
+        assert np.linalg.norm(free.u, axis=-1).max() > 2.0  # the cap has something to do
+        assert np.linalg.norm(capped.u, axis=-1).max() <= 2.0 + 1e-12
+        assert sum(d.get("saturated_steps", 0) for d in capped.extra["faults"].values()) > 0

@@ -87,7 +87,9 @@ def _cmd_simulate(args: argparse.Namespace) -> int:
 def _cmd_reproduce(args: argparse.Namespace) -> int:
     from tools.reproduce import reproduce
 
-    return reproduce(args.out, duration_s=args.duration, seed=args.seed, scenario_name=args.scenario)
+    return reproduce(
+        args.out, duration_s=args.duration, seed=args.seed, scenario_name=args.scenario, budget_mps2=args.budget
+    )
 
 
 def _cmd_run(args: argparse.Namespace) -> int:
@@ -230,6 +232,13 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--scenario", default="paper", metavar="NAME|FILE")
     p.add_argument("--duration", type=float, default=None, metavar="S")
     p.add_argument("--seed", type=int, default=None, metavar="N")
+    p.add_argument(
+        "--budget",
+        type=float,
+        default=None,
+        metavar="MPS2",
+        help="cap every law's |u| at this (m/s^2): compare the laws under one effort budget",
+    )
     commands["reproduce"] = _cmd_reproduce
 
     p = sub.add_parser(

@@ -47,7 +47,12 @@ def table(results: dict[str, dict[str, Any]]) -> dict[str, Any]:
 def markdown(rows: dict[str, Any], s: scenario_mod.Scenario) -> str:
     names = list(rows)
     lines = [
-        f"# Table 1 reproduced: scenario `{s.name}`, {s.duration_s:g} s, seed {s.seed}",
+        f"# Table 1 reproduced: scenario `{s.name}`, {s.duration_s:g} s, seed {s.seed}"
+        + (
+            f", every law's |u| capped at {s.agent.max_accel_mps2:g} m/s^2"
+            if s.agent.max_accel_mps2 < float("inf")
+            else ""
+        ),
         "",
         "Indices in the paper's convention (sums over 1 ms samples; RMSE = sqrt(ISE/N)). "
         "`paper` columns are the values printed in Table 1.",
@@ -95,9 +100,21 @@ def markdown(rows: dict[str, Any], s: scenario_mod.Scenario) -> str:
     return "\n".join(lines) + "\n"
 
 
-def reproduce(out: Path, duration_s: float | None = None, seed: int | None = None, scenario_name: str = "paper") -> int:
+def reproduce(
+    out: Path,
+    duration_s: float | None = None,
+    seed: int | None = None,
+    scenario_name: str = "paper",
+    budget_mps2: float | None = None,
+) -> int:
+    """Run every law on one scenario; ``budget_mps2`` caps every law's |u| (a matched effort budget)."""
     out = Path(out)
     base = scenario_mod.load(scenario_name).with_overrides(duration_s=duration_s, seed=seed)
+    if budget_mps2 is not None:
+        import dataclasses
+
+        base = dataclasses.replace(base, agent=dataclasses.replace(base.agent, max_accel_mps2=float(budget_mps2)))
+        base.agent.check("--budget")
     results = {}
     records = {}
     for c in CONTROLLERS:
