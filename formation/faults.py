@@ -106,7 +106,8 @@ class LinkFaultSpec:
 
     ``duplicate``: probability a message is delivered twice; the copy gets its own (correlated) jitter
     sample and is serialised after the original. ``reorder``: probability a message skips the delay and is
-    delivered as soon as it is serialised, overtaking delayed ones (netem's "reorder" with "delay"; no
+    delivered as soon as it is serialised, overtaking delayed ones; with ``reorder_gap`` N, only a message
+    that follows N-1 delayed ones is a candidate (netem's "reorder P gap N" with "delay"; no
     effect without a delay). ``rate_limit_bps`` (0 = none): each link has a serialisation queue; a message
     occupies it for size_bytes * 8 / rate seconds, starting when it is sent or when the previous message
     finished, whichever is later; the delay is added after serialisation.
@@ -123,6 +124,7 @@ class LinkFaultSpec:
     ge_1_k: float = 0.0  # loss probability in the good state
     duplicate: float = 0.0  # probability
     reorder: float = 0.0  # probability
+    reorder_gap: int = 1  # netem's gap: after a reordered message, the next gap-1 are always delayed
     rate_limit_bps: float = 0.0  # bits per second; 0 = unlimited
 
     def check(self, where: str) -> None:
@@ -136,6 +138,7 @@ class LinkFaultSpec:
             self.jitter_distribution,
             f"unknown distribution (known: {', '.join(JITTER_DISTRIBUTIONS)})",
         )
+        require(self.reorder_gap >= 1, where, "reorder_gap", self.reorder_gap, "must be an integer >= 1")
         for key in ("delay_correlation", "loss", "ge_p", "ge_r", "ge_1_h", "ge_1_k", "duplicate", "reorder"):
             _probability(where, key, getattr(self, key))
 
@@ -438,6 +441,7 @@ class LinkFaults:
         self.dropped_outage = 0
         self.duplicated = 0
         self.reordered = 0
+        self._since_reorder = 0
         self.delayed = 0
 
     def _fresh_jitter(self, shape: tuple[int, int]) -> np.ndarray:
@@ -510,9 +514,14 @@ class LinkFaults:
             finish = max(t_send_s, self._busy_until_s) + tx
             self._busy_until_s = finish
         delay = max(0.0, self._delay_s + jitter0)
-        if delay > 0 and u_reorder < s.reorder:
-            self.reordered += 1
-            delay = 0.0
+        if delay > 0:
+            # netem: a message is a candidate once gap-1 messages went the delayed way since the last one
+            if self._since_reorder < s.reorder_gap - 1 or not u_reorder < s.reorder:
+                self._since_reorder += 1
+            else:
+                self._since_reorder = 0
+                self.reordered += 1
+                delay = 0.0
         times = [finish + delay]
         if u_dup < s.duplicate:
             self.duplicated += 1

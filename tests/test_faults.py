@@ -378,3 +378,20 @@ def test_share_overrides_and_is_null():
     # inert settings: a Gilbert-Elliott chain that never loses, reordering without a delay
     assert NetworkSpec(share=LinkFaultSpec(ge_p=0.3, ge_1_h=0.0, reorder=0.5)).is_null()
     assert not NetworkSpec(share=LinkFaultSpec(ge_1_k=0.01)).is_null()
+
+
+def test_reorder_gap_makes_every_nth_message_a_candidate():
+    from formation.faults import LinkFaults, LinkFaultSpec
+
+    lf = LinkFaults(LinkFaultSpec(delay_ms=10.0, reorder=1.0, reorder_gap=5), 1, "share", 1, 2)
+    immediate = [k for k in range(50) if lf.admit(k * 0.01)[0] == pytest.approx(k * 0.01)]
+    assert immediate == list(range(4, 50, 5))  # netem: four delayed, the fifth sent at once
+    assert lf.counters()["reordered"] == 10
+
+
+def test_reorder_gap_below_one_is_rejected():
+    from formation.config import ScenarioError, from_table
+    from formation.faults import LinkFaultSpec
+
+    with pytest.raises(ScenarioError, match="reorder_gap"):
+        from_table(LinkFaultSpec, {"reorder_gap": 0}, "x.toml: network.share")
