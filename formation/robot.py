@@ -130,7 +130,13 @@ def derivative(state: np.ndarray, tau: np.ndarray, delta: np.ndarray, p: Params)
     dx, dy = delta[..., 0], delta[..., 1]
     force = (tau[..., 0] + tau[..., 1]) / r - (c * dx + s * dy)
     moment = big_r * (tau[..., 0] - tau[..., 1]) / r - (d * (c * dy - s * dx) + delta[..., 2])
-    return np.stack([c * v - d * s * w, s * v + d * c * w, w, force / p.mass_kg, moment / p.yaw_inertia], axis=-1)
+    out = np.empty(np.broadcast_shapes(state.shape, (5,)))  # filled column by column: cheaper than stack
+    out[..., 0] = c * v - d * s * w
+    out[..., 1] = s * v + d * c * w
+    out[..., 2] = w
+    out[..., 3] = force / p.mass_kg
+    out[..., 4] = moment / p.yaw_inertia
+    return out
 
 
 def rk4_step(state: np.ndarray, tau: np.ndarray, delta: np.ndarray, p: Params, h: float) -> np.ndarray:
