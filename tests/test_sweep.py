@@ -58,6 +58,8 @@ def test_sweep_writes_rows_that_equal_single_runs_and_resumes(tmp_path, capsys):
     summary = json.loads((out / "summary.json").read_text())
     assert summary["runs"] == 12 and len(summary["groups"]) == 6  # seeds folded
     verify(out / "runs" / point.id / "recording.rrd")
+    assert (out / "index_vs_delay.png").stat().st_size > 10_000  # two delays: a figure
+    assert (out / "index_vs_loss.png").stat().st_size > 10_000  # loss 0 and 0.3: a figure
     # resuming skips every point already done
     capsys.readouterr()
     assert run_sweep(spec_path, out, jobs=2) == 0

@@ -47,61 +47,68 @@ def consensus_delay_margin_s(base: Scenario) -> float:
     return math.pi / (2.0 * lam)
 
 
-def index_vs_delay(rows, base: Scenario, out: Path) -> Path | None:
-    sel = [
-        r
-        for r in rows
-        if not r["outage"] and r["delay_ms"] != "" and _zero(r["loss"]) and _zero(r["ge_p"]) and _zero(r["jitter_ms"])
-    ]
-    if len({float(r["delay_ms"]) for r in sel}) < 2:
+_ONE_AXIS_KEYS = ("delay_ms", "loss", "ge_p", "jitter_ms")
+
+
+def _one_axis(rows, key: str) -> list[dict[str, Any]]:
+    """Rows where ``key`` varies and the other fault keys are zero (one grid of the spec)."""
+    others = [k for k in _ONE_AXIS_KEYS if k != key]
+    return [r for r in rows if not r["outage"] and r[key] != "" and all(_zero(r[k]) for k in others)]
+
+
+def _index_plot(sel, key: str, xlabel: str, title: str, path: Path, decorate=None) -> Path | None:
+    """RMSE (mean +- std over seeds) against ``key``, one line per law."""
+    if len({float(r[key]) for r in sel}) < 2:
         return None
     fig, ax = plt.subplots(figsize=(7, 4))
-    for c, (xs, m, s) in _mean_std(sel, "delay_ms").items():
+    for c, (xs, m, s) in _mean_std(sel, key).items():
         ax.errorbar(xs, m, yerr=s, marker="o", capsize=3, label=c)
-    margin_ms = consensus_delay_margin_s(base) * 1000.0
-    xmax = max(float(r["delay_ms"]) for r in sel)
-    if margin_ms <= 1.5 * xmax:
-        ax.axvline(margin_ms, color="k", ls="--", lw=1, label="first-order consensus margin")
-    else:
-        ax.text(
-            0.98,
-            0.03,
-            f"first-order consensus delay margin pi/(2 lambda_max) = {margin_ms:.0f} ms (off scale)",
-            transform=ax.transAxes,
-            ha="right",
-            fontsize=7,
-        )
-    ax.set_xlabel("delay on every inter-robot link (ms)")
+    if decorate is not None:
+        decorate(ax, max(float(r[key]) for r in sel))
+    ax.set_xlabel(xlabel)
     ax.set_ylabel("RMSE of E(t) (m)")
-    ax.set_title("Formation error against network delay (mean +- std over seeds)")
+    ax.set_title(f"{title} (mean +- std over seeds)")
     ax.legend(fontsize=8)
     fig.tight_layout()
-    path = out / "index_vs_delay.png"
     fig.savefig(path, dpi=120)
     plt.close(fig)
     return path
+
+
+def index_vs_delay(rows, base: Scenario, out: Path) -> Path | None:
+    margin_ms = consensus_delay_margin_s(base) * 1000.0
+
+    def margin(ax, xmax: float) -> None:
+        if margin_ms <= 1.5 * xmax:
+            ax.axvline(margin_ms, color="k", ls="--", lw=1, label="first-order consensus margin")
+        else:
+            ax.text(
+                0.98,
+                0.03,
+                f"first-order consensus delay margin pi/(2 lambda_max) = {margin_ms:.0f} ms (off scale)",
+                transform=ax.transAxes,
+                ha="right",
+                fontsize=7,
+            )
+
+    return _index_plot(
+        _one_axis(rows, "delay_ms"),
+        "delay_ms",
+        "delay on every inter-robot link (ms)",
+        "Formation error against network delay",
+        out / "index_vs_delay.png",
+        margin,
+    )
 
 
 def index_vs_loss(rows, out: Path) -> Path | None:
-    sel = [
-        r
-        for r in rows
-        if not r["outage"] and r["loss"] != "" and _zero(r["delay_ms"]) and _zero(r["ge_p"]) and _zero(r["jitter_ms"])
-    ]
-    if len({float(r["loss"]) for r in sel}) < 2:
-        return None
-    fig, ax = plt.subplots(figsize=(7, 4))
-    for c, (xs, m, s) in _mean_std(sel, "loss").items():
-        ax.errorbar(xs, m, yerr=s, marker="o", capsize=3, label=c)
-    ax.set_xlabel("probability a share is lost (Bernoulli)")
-    ax.set_ylabel("RMSE of E(t) (m)")
-    ax.set_title("Formation error against packet loss (mean +- std over seeds)")
-    ax.legend(fontsize=8)
-    fig.tight_layout()
-    path = out / "index_vs_loss.png"
-    fig.savefig(path, dpi=120)
-    plt.close(fig)
-    return path
+    return _index_plot(
+        _one_axis(rows, "loss"),
+        "loss",
+        "probability a share is lost (Bernoulli)",
+        "Formation error against packet loss",
+        out / "index_vs_loss.png",
+    )
 
 
 def ge_heatmaps(rows, out: Path) -> list[Path]:
