@@ -49,7 +49,7 @@ from typing import Any
 
 import numpy as np
 
-from .config import as_table, check_keys, coerce, fail, from_table, require, required
+from .config import ScenarioError, as_table, check_keys, coerce, fail, from_table, require, required
 
 CHANNELS = ("sensor", "actuation", "share")
 JITTER_DISTRIBUTIONS = ("uniform", "normal", "pareto")
@@ -236,28 +236,13 @@ class NetworkSpec:
         They replace the share defaults and win over ``[[network.links]]`` settings of share links too.
         ``latency_ms`` is the mean delay (``delay_ms``), ms; ``jitter_ms`` ms; ``loss`` a probability.
         """
-        changes: dict[str, float] = {}
-        if latency_ms is not None:
-            require(
-                _is_number(latency_ms) and math.isfinite(latency_ms) and latency_ms >= 0,
-                "command line",
-                "latency_ms",
-                latency_ms,
-                "must be a finite number >= 0",
-            )
-            changes["delay_ms"] = float(latency_ms)
-        if jitter_ms is not None:
-            require(
-                _is_number(jitter_ms) and math.isfinite(jitter_ms) and jitter_ms >= 0,
-                "command line",
-                "jitter_ms",
-                jitter_ms,
-                "must be a finite number >= 0",
-            )
-            changes["jitter_ms"] = float(jitter_ms)
-        if loss is not None:
-            require(_is_number(loss) and 0 <= loss <= 1, "command line", "loss", loss, "must be in [0, 1]")
-            changes["loss"] = float(loss)
+        given = {"delay_ms": latency_ms, "jitter_ms": jitter_ms, "loss": loss}
+        changes = {k: float(v) for k, v in given.items() if v is not None}
+        # the link settings' own checks, so the rules live in one place; the message names the argument
+        try:
+            dataclasses.replace(self.share, **changes).check("command line")
+        except ScenarioError as exc:
+            raise ScenarioError(str(exc).replace("delay_ms =", "latency_ms =", 1)) from None
         if not changes:
             return self
         links = tuple(
@@ -276,10 +261,6 @@ class NetworkSpec:
         ]
         out["outages"] = [{k: v for k, v in dataclasses.asdict(o).items() if v is not None} for o in self.outages]
         return out
-
-
-def _is_number(v: Any) -> bool:
-    return isinstance(v, (int, float)) and not isinstance(v, bool)
 
 
 def _check_channel(channel: str) -> None:

@@ -65,6 +65,19 @@ def add_process_options(p: argparse.ArgumentParser) -> None:
         default="wall",
         help="wall: paced by the real clock; lockstep: step only when every input arrived",
     )
+    add_zenoh_options(p)
+    p.add_argument("--out", type=Path, default=None, metavar="DIR", help="where to write this process's files")
+    p.add_argument(
+        "--lockstep-timeout",
+        type=float,
+        default=LOCKSTEP_TIMEOUT_S,
+        metavar="S",
+        help=f"lockstep: fail when an input is missing this long (default {LOCKSTEP_TIMEOUT_S:g} s)",
+    )
+
+
+def add_zenoh_options(p: argparse.ArgumentParser) -> None:
+    """How a process reaches the others: every process command and ``formation start``."""
     p.add_argument(
         "--listen",
         action="append",
@@ -85,14 +98,6 @@ def add_process_options(p: argparse.ArgumentParser) -> None:
         default=None,
         metavar="FILE",
         help="a Zenoh JSON5 configuration file (replaces the embedded loopback default)",
-    )
-    p.add_argument("--out", type=Path, default=None, metavar="DIR", help="where to write this process's files")
-    p.add_argument(
-        "--lockstep-timeout",
-        type=float,
-        default=LOCKSTEP_TIMEOUT_S,
-        metavar="S",
-        help=f"lockstep: fail when an input is missing this long (default {LOCKSTEP_TIMEOUT_S:g} s)",
     )
 
 

@@ -23,6 +23,8 @@ from formation import wire
 from formation.bus import make_config
 from formation.simulation import simulate
 from tools.launcher import Launcher
+from tools.recording import read_scalars, row_count
+from tools.viewer import verify
 
 pytestmark = pytest.mark.network
 
@@ -261,6 +263,13 @@ def test_sigint_stops_every_process_and_keeps_results(tmp_path, reaper):
     assert 20 <= m["samples"] < 1000 and not m["monitor"]["complete"]
     with np.load(tmp_path / "ground_truth.npz") as gt:
         assert len(gt["time"]) >= m["samples"] and len(gt["time"]) < 1000
+    # the recording of an interrupted run is complete and readable, and holds what the monitor kept
+    rrd = tmp_path / "recording.rrd"
+    verify(rrd)
+    assert row_count(rrd, "errors/E") == m["samples"]
+    with np.load(tmp_path / "timeseries.npz") as ts:
+        _t, E = read_scalars(rrd, "errors/E")
+        np.testing.assert_allclose(E[:, 0], ts["E"], rtol=1e-12, atol=0.0)
     assert not alive(children) and not reaper.survivors()
 
 

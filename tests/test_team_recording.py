@@ -136,31 +136,7 @@ def test_a_run_without_its_monitor_is_reported_failed_in_metrics(lockstep_pair):
     assert run["exit"] == "failed", f"launcher exit code 1 but metrics.json run.exit = {run['exit']!r}: {run}"
 
 
-# ---------------------------------------------------------------- 3. Ctrl-C keeps a valid recording
-
-
-def test_sigint_leaves_a_valid_recording(tmp_path, reaper):
-    ns = fresh_namespace("rec-int")
-    run = LauncherProcess(["--scenario", "paper-100hz", "--duration", "10"], tmp_path, ns, reaper)
-    children = run.wait_spawned(START_TIMEOUT_S)
-    assert run.wait_for("[run] started", START_TIMEOUT_S), run.output
-    assert len(children) == 8
-    time.sleep(2.0)
-    run.popen.send_signal(signal.SIGINT)
-    rc = run.wait(30.0)
-    assert rc == 130, run.output
-    rrd = tmp_path / "recording.rrd"
-    assert rrd.is_file(), run.output
-    verify(rrd)
-    rows = row_count(rrd, "errors/E")
-    assert rows > 10, rows
-    m = read_json(tmp_path / "metrics.json")
-    assert m["run"]["exit"] == "interrupted" and m["samples"] < 1000
-    assert rows == m["samples"], (rows, m["samples"])  # what the monitor kept is what it recorded
-    with np.load(tmp_path / "timeseries.npz") as ts:
-        _t, E = read_scalars(rrd, "errors/E")
-        np.testing.assert_allclose(E[:, 0], ts["E"], rtol=1e-12, atol=0.0)
-    assert not alive(children) and not reaper.survivors()
+# (3. an interrupted run's recording: tests/test_team.py::test_sigint_stops_every_process_and_keeps_results)
 
 
 # ---------------------------------------------------------------- 4. simulate --rerun looks the same

@@ -7,7 +7,7 @@ import sys
 from collections.abc import Callable, Sequence
 
 from formation.config import ScenarioError
-from formation.process import add_scenario_options
+from formation.process import add_scenario_options, add_zenoh_options
 
 DESCRIPTION = """\
 Distributed formation control of wheeled robots (ADFOFTSMC and two baselines), run in one
@@ -342,9 +342,7 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--namespace", required=True)
     p.add_argument("--roles", required=True, help="comma-separated, e.g. plant,leader,agent/1,agent/2,monitor")
     p.add_argument("--clock", choices=["wall", "lockstep"], default="wall")
-    p.add_argument("--listen", action="append", default=[], metavar="ENDPOINT")
-    p.add_argument("--connect", action="append", default=[], metavar="ENDPOINT")
-    p.add_argument("--zenoh-config", type=Path, default=None, metavar="FILE")
+    add_zenoh_options(p)
     p.add_argument("--timeout", type=float, default=60.0, metavar="S", help="give up after S seconds (default 60)")
     commands["start"] = _cmd_start
 
