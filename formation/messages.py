@@ -1,7 +1,7 @@
 """What crosses between robots: the core's three message types (SI units, world frame).
 
 The same objects flow between the in-process simulation's parts and, serialised by
-:mod:`formation.wire`, between processes. ``step`` counts physics steps (1/physics_hz s) since the
+:mod:`formation.net.wire`, between processes. ``step`` counts physics steps (1/physics_hz s) since the
 run started.
 """
 

@@ -6,8 +6,8 @@ import argparse
 
 import numpy as np
 
-from agents.control_loop import ControlLoop, StepResult
-from formation.process import ProcessShell, role_file, setup_logging
+from formation.net.control_loop import ControlLoop, StepResult
+from formation.net.shell import ProcessShell, role_file, setup_logging
 from formation.team import LeaderCore
 
 

@@ -24,8 +24,8 @@ from typing import Any
 
 import numpy as np
 
-from formation import wire
-from formation.process import LockstepTimeout, ProcessShell, role_file, setup_logging
+from formation.net import wire
+from formation.net.shell import LockstepTimeout, ProcessShell, role_file, setup_logging
 from formation.schedule import Schedule
 from formation.team import PlantCore
 

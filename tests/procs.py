@@ -34,7 +34,7 @@ def fresh_namespace(tag: str) -> str:
 def formation_cmd() -> list[str]:
     """The ``formation`` entry point of this interpreter's environment."""
     script = Path(sys.executable).with_name("formation")
-    return [str(script)] if script.exists() else [sys.executable, "-m", "tools.cli"]
+    return [str(script)] if script.exists() else [sys.executable, "-m", "formation.tools.cli.main"]
 
 
 def processes_of(namespace: str) -> list[psutil.Process]:
@@ -57,7 +57,7 @@ def child_with(namespace: str, *args: str) -> psutil.Process | None:
             cmd = p.cmdline()
         except psutil.Error:
             continue
-        if "tools.cli" not in cmd:  # the launcher itself runs the formation script
+        if "formation.tools.cli.main" not in cmd:  # the launcher itself runs the formation script
             continue
         if any(tuple(cmd[i : i + n]) == args for i in range(len(cmd) - n + 1)):
             return p

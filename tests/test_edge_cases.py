@@ -64,7 +64,7 @@ def test_indices_use_the_real_instants_when_samples_are_missing():
 
 
 def test_a_well_formed_diag_with_a_bad_body_is_counted_not_raised():
-    from tools.monitor import Monitor
+    from formation.tools.monitor.monitor import Monitor
 
     rejected = Counter()
     bus = SimpleNamespace(

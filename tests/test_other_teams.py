@@ -9,8 +9,8 @@ import numpy as np
 import pytest
 
 from formation.simulation import simulate
-from tools.launcher import Launcher
-from tools.scenario_gen import team
+from formation.tools.experiments.scenario_gen import team
+from formation.tools.launcher.launcher import Launcher
 
 
 def test_a_generated_team_of_ten_with_cycles_converges_in_process():

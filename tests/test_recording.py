@@ -1,4 +1,4 @@
-"""tools.recording: the Rerun layer, checked by reading the .rrd back with rerun's own reader."""
+"""formation.tools.recording.recording: the Rerun layer, checked by reading the .rrd back with rerun's own reader."""
 
 from __future__ import annotations
 
@@ -14,7 +14,7 @@ import rerun as rr
 
 from formation import scenario as scenario_mod
 from formation.simulation import simulate
-from tools.recording import (
+from formation.tools.recording.recording import (
     HEALTH_COLOURS,
     SCENE_HZ,
     TeamRecorder,

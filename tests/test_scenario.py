@@ -12,7 +12,7 @@ from formation import scenario as sc
 from formation.config import ScenarioError
 from formation.controllers.adfoftsmc import AdfoftsmcGains
 from formation.controllers.baselines import SocaGains
-from tools.cli import main as cli_main
+from formation.tools.cli.main import main as cli_main
 
 FOLLOWER2 = "id = 2\ninitial_pose = [-0.25, 0.5, 0.0]\noffset_m = [-0.375, 0.2165]\nhears = [1]"
 FOLLOWER3 = "id = 3\ninitial_pose = [-0.50, 0.45, 0.0]\noffset_m = [-0.5, 0.0]\nhears = [1]"

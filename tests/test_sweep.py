@@ -10,8 +10,8 @@ import pytest
 
 from formation.config import ScenarioError
 from formation.simulation import simulate
-from tools.sweep import load_spec, point_scenario, run_sweep
-from tools.viewer import verify
+from formation.tools.experiments.sweep import load_spec, point_scenario, run_sweep
+from formation.tools.viewer.viewer import verify
 
 SPEC = """
 base = "paper-100hz"

@@ -19,12 +19,12 @@ import zenoh
 from procs import LauncherProcess, Reaper, alive, child_with, free_port, fresh_namespace, processes_of, read_json
 
 from formation import scenario as scenario_mod
-from formation import wire
-from formation.bus import make_config
+from formation.net import wire
+from formation.net.bus import make_config
 from formation.simulation import simulate
-from tools.launcher import Launcher
-from tools.recording import read_scalars, row_count
-from tools.viewer import verify
+from formation.tools.launcher.launcher import Launcher
+from formation.tools.recording.recording import read_scalars, row_count
+from formation.tools.viewer.viewer import verify
 
 pytestmark = pytest.mark.network
 

@@ -17,7 +17,7 @@ from procs import Reaper, fresh_namespace, processes_of, read_json
 from formation import scenario as scenario_mod
 from formation.faults import NetworkSpec, Outage
 from formation.simulation import simulate
-from tools.launcher import Launcher
+from formation.tools.launcher.launcher import Launcher
 
 pytestmark = pytest.mark.network
 

@@ -1,4 +1,4 @@
-"""The monitor's Rerun recording of a networked run, read back with tools.recording's readers: what it
+"""The monitor's Rerun recording of a networked run, read back with the recorder's readers: what it
 holds, that it agrees with the run's other files, that it survives Ctrl-C, that it looks like the
 in-process simulation's, and that the monitor commands nothing and holds nothing up (a run whose
 monitor is killed drives the robots exactly as one where it is not). Every process a test causes is
@@ -15,8 +15,8 @@ import numpy as np
 import pytest
 from procs import REPO, LauncherProcess, Reaper, alive, child_with, formation_cmd, fresh_namespace, read_json
 
-from tools.recording import entity_paths, read_scalars, row_count
-from tools.viewer import verify
+from formation.tools.recording.recording import entity_paths, read_scalars, row_count
+from formation.tools.viewer.viewer import verify
 
 pytestmark = pytest.mark.network
 
@@ -54,7 +54,7 @@ def lockstep_pair(tmp_path_factory):
             assert run.wait_for("[run] started", START_TIMEOUT_S), run.output
             if name == "killed":
                 time.sleep(KILL_AFTER_S)
-                monitor = child_with(ns, "tools.cli", "monitor")
+                monitor = child_with(ns, "formation.tools.cli.main", "monitor")
                 assert monitor is not None and monitor in children, run.output
                 monitor.send_signal(signal.SIGKILL)
             rc = run.wait(RUN_TIMEOUT_S)

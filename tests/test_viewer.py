@@ -1,4 +1,4 @@
-"""tools.viewer: verify, headless snapshots, the web viewer; and that no rerun process outlives a call."""
+"""viewer: verify, headless snapshots, the web viewer; and that no rerun process outlives a call."""
 
 from __future__ import annotations
 
@@ -19,9 +19,9 @@ from PIL import Image
 
 from formation import scenario as scenario_mod
 from formation.simulation import simulate
-from tools import viewer
-from tools.recording import record_run
-from tools.viewer import (
+from formation.tools.recording.recording import record_run
+from formation.tools.viewer import viewer
+from formation.tools.viewer.viewer import (
     RecordingNotFoundError,
     SnapshotError,
     VerifyError,
@@ -71,7 +71,7 @@ def _group_alive(pgid: int) -> list[int]:
 
 @pytest.fixture
 def started(monkeypatch) -> list[int]:
-    """Pids of the viewers tools.viewer starts during a test (each leads its own process group)."""
+    """Pids of the viewers formation.tools.viewer.viewer starts during a test (each leads its own process group)."""
     pids: list[int] = []
     original = viewer._Viewer.__init__
 
@@ -195,7 +195,8 @@ def test_view_without_display_suggests_web(run_dir, monkeypatch, capsys, started
 
 def test_view_web_serves_on_loopback_and_ends_its_child(run_dir):
     code = (
-        "import sys; from pathlib import Path; from tools.viewer import view; sys.exit(view(Path(sys.argv[1]), True))"
+        "import sys; from pathlib import Path; from formation.tools.viewer.viewer import view; "
+        "sys.exit(view(Path(sys.argv[1]), True))"
     )
     proc = subprocess.Popen(
         [sys.executable, "-c", code, str(run_dir)],
@@ -246,7 +247,7 @@ def test_live_server_serves_on_loopback_and_leaves_nothing_behind():
 
     import psutil
 
-    from tools.viewer import LiveServer, free_port
+    from formation.tools.viewer.viewer import LiveServer, free_port
 
     server = LiveServer(free_port())
     try:

@@ -1,6 +1,6 @@
 """``formation run``: start the team as separate processes over Zenoh, run it, tear it down.
 
-Children (each ``python -m tools.cli <role> ...``): the plant, the leader, one agent per follower
+Children (each ``python -m formation.tools.cli.main <role> ...``): the plant, the leader, one agent per follower
 and the monitor. The launcher is a Zenoh peer listening on a free loopback port; children connect
 to it and to each other (every peer also listens, so gossip builds direct links).
 
@@ -29,8 +29,8 @@ from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any
 
-from formation.bus import Bus, make_config
-from formation.process import role_file
+from formation.net.bus import Bus, make_config
+from formation.net.shell import role_file
 from formation.results import finite_or_null
 from formation.scenario import Scenario
 
@@ -123,7 +123,7 @@ class Launcher:
         argv = [
             sys.executable,
             "-m",
-            "tools.cli",
+            "formation.tools.cli.main",
             sub,
             "--scenario",
             str(self.out / "scenario.toml"),

@@ -40,7 +40,7 @@ from formation.config import ScenarioError, coerce, fail, require
 from formation.controllers import LAWS
 from formation.faults import LinkFaultSpec
 from formation.scenario import STALE_POLICIES, Scenario
-from tools.progress import Progress
+from formation.tools.cli.progress import Progress
 
 GRID_KEYS = ("delay_ms", "jitter_ms", "loss", "ge_p", "ge_r", "ge_1_h", "ge_1_k", "duplicate", "reorder")
 INDICES = ("RMSE", "ISE", "ITSE", "ITAE", "IAE")
@@ -198,7 +198,7 @@ def _run_point(args: tuple[str, str, Point, str, bool]) -> dict[str, Any]:
     run_dir = Path(out) / "runs" / point.id
     record.save(run_dir)
     if rerun:
-        from tools.recording import record_run
+        from formation.tools.recording.recording import record_run
 
         record_run(record, run_dir / "recording.rrd")
     (run_dir / "scenario.toml").write_text(s.to_toml())
@@ -206,7 +206,7 @@ def _run_point(args: tuple[str, str, Point, str, bool]) -> dict[str, Any]:
 
 
 def _run_networked(base: Scenario, spec: SweepSpec, point: Point, out: Path, clock: str, rerun: bool) -> dict[str, Any]:
-    from tools.launcher import Launcher
+    from formation.tools.launcher.launcher import Launcher
 
     run_dir = out / "runs" / point.id
     s = point_scenario(base, spec, point)
@@ -322,7 +322,7 @@ def run_sweep(
     (out / "summary.json").write_text(json.dumps(summary, indent=2) + "\n")
     print(f"wrote {out / 'results.csv'} and {out / 'summary.json'}")
     try:
-        from tools import sweep_figures
+        from formation.tools.experiments import sweep_figures
     except ImportError:
         print("matplotlib is not installed: no figures (pip install '.[plots]')")
     else:

@@ -23,9 +23,9 @@ from typing import Any
 
 import numpy as np
 
-from formation import wire
 from formation.messages import SensorSample, SharedState, WheelCommand
-from formation.process import LockstepTimeout, ProcessShell
+from formation.net import wire
+from formation.net.shell import LockstepTimeout, ProcessShell
 from formation.schedule import Schedule
 
 log = logging.getLogger("formation.control")

@@ -7,7 +7,7 @@ import sys
 from collections.abc import Callable, Sequence
 
 from formation.config import ScenarioError
-from formation.process import add_scenario_options, add_zenoh_options
+from formation.net.shell import add_scenario_options, add_zenoh_options
 
 DESCRIPTION = """\
 Distributed formation control of wheeled robots (ADFOFTSMC and two baselines), run in one
@@ -33,7 +33,7 @@ By hand (e.g. on several hosts), every process in one namespace, then one start:
 
 
 def load_scenario(args: argparse.Namespace):
-    from formation.process import scenario_from_args
+    from formation.net.shell import scenario_from_args
 
     return scenario_from_args(args)
 
@@ -42,7 +42,7 @@ def _cmd_scenario(args: argparse.Namespace) -> int:
     from formation import scenario
 
     if args.action == "generate":
-        from tools.scenario_gen import team
+        from formation.tools.experiments.scenario_gen import team
 
         if args.followers is None:
             raise ScenarioError("formation scenario generate: give --followers N")
@@ -67,13 +67,13 @@ def _cmd_scenario(args: argparse.Namespace) -> int:
 
 def _cmd_simulate(args: argparse.Namespace) -> int:
     from formation.simulation import simulate
-    from tools.progress import Progress
+    from formation.tools.cli.progress import Progress
 
     s = load_scenario(args)
     record = simulate(s, Progress(f"simulate {s.name} {s.controller}"))
     m = record.save(args.out)
     if args.rerun:
-        from tools.recording import record_run
+        from formation.tools.recording.recording import record_run
 
         record_run(record, args.out / "recording.rrd")
     idx = m["indices"]["paper"]
@@ -85,7 +85,7 @@ def _cmd_simulate(args: argparse.Namespace) -> int:
 
 
 def _cmd_reproduce(args: argparse.Namespace) -> int:
-    from tools.reproduce import reproduce
+    from formation.tools.experiments.reproduce import reproduce
 
     return reproduce(
         args.out, duration_s=args.duration, seed=args.seed, scenario_name=args.scenario, budget_mps2=args.budget
@@ -93,7 +93,7 @@ def _cmd_reproduce(args: argparse.Namespace) -> int:
 
 
 def _cmd_run(args: argparse.Namespace) -> int:
-    from tools.launcher import Launcher, default_out
+    from formation.tools.launcher.launcher import Launcher, default_out
 
     s = load_scenario(args)  # a bad scenario is rejected before any process starts
     out = args.out or default_out(s)
@@ -128,7 +128,7 @@ def _process_command(module: str) -> Callable[[argparse.Namespace], int]:
     def run(args: argparse.Namespace) -> int:
         import importlib
 
-        from formation.process import LockstepTimeout
+        from formation.net.shell import LockstepTimeout
 
         try:
             return importlib.import_module(module).main(args)
@@ -145,20 +145,20 @@ def _process_command(module: str) -> Callable[[argparse.Namespace], int]:
 
 
 def _cmd_sweep(args: argparse.Namespace) -> int:
-    from tools.sweep import run_sweep
+    from formation.tools.experiments.sweep import run_sweep
 
     return run_sweep(args.spec, args.out, clock=args.clock, networked=args.networked, jobs=args.jobs, rerun=args.rerun)
 
 
 def _cmd_start(args: argparse.Namespace) -> int:
-    from tools.launcher import start_run
+    from formation.tools.launcher.launcher import start_run
 
     roles = [r.strip() for r in args.roles.split(",") if r.strip()]
     return start_run(args.namespace, roles, args.clock, args.listen, args.connect, args.zenoh_config, args.timeout)
 
 
 def _cmd_view(args: argparse.Namespace) -> int:
-    from tools import viewer
+    from formation.tools.viewer import viewer
 
     try:
         return viewer.view(args.target, web=args.web, port=args.port)
@@ -168,7 +168,7 @@ def _cmd_view(args: argparse.Namespace) -> int:
 
 
 def _cmd_snapshot(args: argparse.Namespace) -> int:
-    from tools import viewer
+    from formation.tools.viewer import viewer
 
     try:
         w, h = (int(x) for x in args.size.lower().split("x"))
@@ -185,7 +185,7 @@ def _cmd_snapshot(args: argparse.Namespace) -> int:
 
 
 def _cmd_bench(args: argparse.Namespace) -> int:
-    from tools import bench
+    from formation.tools.bench import bench
 
     return bench.main(args)
 
@@ -285,18 +285,18 @@ def build_parser() -> argparse.ArgumentParser:
         metavar="PORT",
         help="the launcher's Zenoh listen port on 127.0.0.1 (default: a free one); others connect to it",
     )
-    from tools.monitor import add_recording_options
+    from formation.tools.monitor.monitor import add_recording_options
 
     add_recording_options(p)
     commands["run"] = _cmd_run
 
-    from formation.process import add_process_options
+    from formation.net.shell import add_process_options
 
     for name, module, helptext in (
-        ("plant", "plant.emulator", "the robot emulator process (one implementation of the wire contract)"),
-        ("agent", "agents.agent", "one follower's controller process"),
-        ("leader", "leader.leader", "the leader's process"),
-        ("monitor", "tools.monitor", "the monitor process (listens to everything, commands nothing)"),
+        ("plant", "formation.plant.emulator", "the robot emulator process (one implementation of the wire contract)"),
+        ("agent", "formation.agents.agent", "one follower's controller process"),
+        ("leader", "formation.leader.leader", "the leader's process"),
+        ("monitor", "formation.tools.monitor.monitor", "the monitor process (listens to everything, commands nothing)"),
     ):
         import importlib
 

@@ -20,7 +20,7 @@ from typing import Any
 import msgpack
 import numpy as np
 
-from .messages import SensorSample, SharedState, WheelCommand
+from ..messages import SensorSample, SharedState, WheelCommand
 
 SCHEMA_VERSION = 1
 ENCODING = "application/msgpack"

@@ -5,7 +5,7 @@ diagnostics and to the liveliness of every process. It assembles the ground trut
 instant once every robot's sample for it has arrived, and the control of each tick once every
 robot's command for it has arrived, and streams both to a Rerun recording (``DIR/recording.rrd``
 by default; ``--rerun-serve`` / ``--rerun-connect`` for a live viewer) through the same
-:class:`~tools.recording.TeamRecorder` as ``formation simulate --rerun``. At the end it writes
+:class:`~formation.tools.recording.recording.TeamRecorder` as ``formation simulate --rerun``. At the end it writes
 ``metrics.json`` and ``timeseries.npz`` (the schema of ``formation simulate``). It publishes
 nothing but its liveliness token, so stopping it cannot change the control.
 """
@@ -21,7 +21,7 @@ from typing import Any
 import numpy as np
 
 from formation.formation_error import FormationGeometry
-from formation.process import LockstepTimeout, ProcessShell, setup_logging
+from formation.net.shell import LockstepTimeout, ProcessShell, setup_logging
 from formation.results import RunRecord
 from formation.schedule import Schedule
 
@@ -372,14 +372,14 @@ def _recorder(args: argparse.Namespace, shell: ProcessShell) -> Any:
     path = args.rerun_file or (Path(args.out) / "recording.rrd" if args.out is not None else None)
     if path is None and args.rerun_serve is None and args.rerun_connect is None:
         return None
-    from tools.recording import TeamRecorder
+    from formation.tools.recording.recording import TeamRecorder
 
     connect = args.rerun_connect
     server = None
     if args.rerun_serve is not None:
         if connect is not None:
             raise SystemExit("monitor: give --rerun-serve or --rerun-connect, not both")
-        from tools.viewer import LiveServer
+        from formation.tools.viewer.viewer import LiveServer
 
         server = LiveServer(args.rerun_serve, args.rerun_serve + 1)
         connect = server.grpc_url

@@ -26,12 +26,12 @@ from dataclasses import dataclass
 from pathlib import Path
 from typing import Any
 
-from . import scenario as scenario_mod
+from .. import scenario as scenario_mod
+from ..config import ScenarioError
+from ..scenario import Scenario
 from .bus import Bus, make_config
-from .config import ScenarioError
-from .scenario import Scenario
 
-log = logging.getLogger("formation.process")
+log = logging.getLogger("formation.net.shell")
 
 LOCKSTEP_TIMEOUT_S = 20.0  # a lockstep wait longer than this is a failure, named loudly
 
@@ -42,7 +42,7 @@ class LockstepTimeout(RuntimeError):
 
 def add_scenario_options(p: argparse.ArgumentParser, default: str = "paper-100hz") -> None:
     """--scenario, --controller, --duration, --seed and the fault options: every command that runs a team."""
-    from .controllers import LAWS
+    from ..controllers import LAWS
 
     p.add_argument(
         "--scenario",

@@ -22,7 +22,7 @@ import zenoh
 
 from . import wire
 
-log = logging.getLogger("formation.bus")
+log = logging.getLogger("formation.net.bus")
 
 
 class Keys:

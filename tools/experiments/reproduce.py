@@ -16,7 +16,7 @@ from formation import scenario as scenario_mod
 from formation.metrics import PAPER_TABLE1
 from formation.results import finite_or_null
 from formation.simulation import simulate
-from tools.progress import Progress
+from formation.tools.cli.progress import Progress
 
 CONTROLLERS = ("soca", "dsmc", "adfoftsmc", "adfoftsmc-paper")
 INDICES = ("RMSE", "ISE", "ITSE", "ITAE", "IAE")
@@ -135,7 +135,7 @@ def reproduce(
     (out / "table1.md").write_text(markdown(rows, base))
     (out / "scenario.toml").write_text(base.to_toml())
     try:
-        from tools import figures
+        from formation.tools.experiments import figures
     except ImportError:
         print("matplotlib is not installed: no figures (pip install '.[plots]')")
     else:

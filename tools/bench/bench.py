@@ -62,7 +62,7 @@ def _echo(port: int, key: str, n: int) -> None:
 
     import zenoh
 
-    from formation.bus import make_config
+    from formation.net.bus import make_config
 
     done = threading.Event()
     count = 0
@@ -97,8 +97,8 @@ def zenoh_round_trip(n: int = 1000, rate_hz: float = 100.0) -> np.ndarray:
 
     import zenoh
 
-    from formation.bus import make_config
-    from tools.launcher import free_port
+    from formation.net.bus import make_config
+    from formation.tools.launcher.launcher import free_port
 
     port = free_port()
     key = f"bench/{uuid.uuid4().hex[:8]}"
@@ -106,7 +106,7 @@ def zenoh_round_trip(n: int = 1000, rate_hz: float = 100.0) -> np.ndarray:
     got = threading.Event()
     ready = threading.Event()
     with zenoh.open(make_config([f"tcp/127.0.0.1:{port}"], [])) as s:
-        child = subprocess.Popen([sys.executable, "-m", "tools.bench", "echo", str(port), key, str(n)])
+        child = subprocess.Popen([sys.executable, "-m", "formation.tools.bench.bench", "echo", str(port), key, str(n)])
         try:
 
             def on_pong(sample) -> None:
@@ -144,7 +144,7 @@ def bench_loop(duration_s: float | None) -> None:
     import tempfile
     from pathlib import Path
 
-    from tools.launcher import Launcher
+    from formation.tools.launcher.launcher import Launcher
 
     d = duration_s or 10.0
     print("Raw Zenoh round trip between two processes (100 B, paced at 100 Hz, 1000 messages): ", end="", flush=True)
@@ -203,10 +203,10 @@ def bench_monitor(duration_s: float | None, followers: int = 19) -> None:
     import uuid
     from pathlib import Path
 
-    from formation.bus import Bus, make_config
+    from formation.net.bus import Bus, make_config
     from formation.schedule import Schedule
-    from tools.launcher import free_port
-    from tools.scenario_gen import team
+    from formation.tools.experiments.scenario_gen import team
+    from formation.tools.launcher.launcher import free_port
 
     d = duration_s or 10.0
     s = team(followers).with_overrides(duration_s=d)
@@ -241,7 +241,7 @@ def bench_monitor(duration_s: float | None, followers: int = 19) -> None:
                 [
                     sys.executable,
                     "-m",
-                    "tools.cli",
+                    "formation.tools.cli.main",
                     "monitor",
                     "--scenario",
                     str(out / "scenario.toml"),

@@ -1,4 +1,4 @@
-"""Look at a recording (a ``.rrd`` file written by :mod:`tools.recording`, or a run directory holding
+"""Look at a recording (a ``.rrd`` file written by the recorder, or a run directory holding
 ``recording.rrd``): render a PNG on a headless machine, open a viewer for a person, or check the file.
 
 - :func:`snapshot` starts Rerun's headless viewer (``rerun --headless``) on a free port of 127.0.0.1,
