@@ -9,12 +9,12 @@ from pathlib import Path
 
 import numpy as np
 import pytest
-from procs import Reaper, formation_cmd, free_port, fresh_namespace
 
 from formation import scenario as scenario_mod
+from tests.procs import Reaper, formation_cmd, free_port, fresh_namespace
 
 pytestmark = pytest.mark.network
-BRIDGE = Path(__file__).resolve().parents[1] / "examples" / "bridge_template.py"
+BRIDGE = Path(__file__).resolve().parents[2] / "examples" / "bridge_template.py"
 
 
 def test_the_template_bridge_takes_the_leaders_place(tmp_path):

@@ -7,10 +7,10 @@ import subprocess
 
 import numpy as np
 import pytest
-from procs import Reaper, formation_cmd, free_port, fresh_namespace
 
 from formation import scenario as scenario_mod
 from formation.simulation import simulate
+from tests.procs import Reaper, formation_cmd, free_port, fresh_namespace
 
 pytestmark = pytest.mark.network
 

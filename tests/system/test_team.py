@@ -16,7 +16,6 @@ import msgpack
 import numpy as np
 import pytest
 import zenoh
-from procs import LauncherProcess, Reaper, alive, child_with, free_port, fresh_namespace, processes_of, read_json
 
 from formation import scenario as scenario_mod
 from formation.net import wire
@@ -25,6 +24,7 @@ from formation.simulation import simulate
 from formation.tools.launcher.launcher import Launcher
 from formation.tools.recording.recording import read_scalars, row_count
 from formation.tools.viewer.viewer import verify
+from tests.procs import LauncherProcess, Reaper, alive, child_with, free_port, fresh_namespace, processes_of, read_json
 
 pytestmark = pytest.mark.network
 

@@ -12,12 +12,12 @@ from pathlib import Path
 
 import numpy as np
 import pytest
-from procs import Reaper, fresh_namespace, processes_of, read_json
 
 from formation import scenario as scenario_mod
 from formation.faults import NetworkSpec, Outage
 from formation.simulation import simulate
 from formation.tools.launcher.launcher import Launcher
+from tests.procs import Reaper, fresh_namespace, processes_of, read_json
 
 pytestmark = pytest.mark.network
 

@@ -13,10 +13,10 @@ import time
 
 import numpy as np
 import pytest
-from procs import REPO, LauncherProcess, Reaper, alive, child_with, formation_cmd, fresh_namespace, read_json
 
 from formation.tools.recording.recording import entity_paths, read_scalars, row_count
 from formation.tools.viewer.viewer import verify
+from tests.procs import REPO, LauncherProcess, Reaper, alive, child_with, formation_cmd, fresh_namespace, read_json
 
 pytestmark = pytest.mark.network
 
