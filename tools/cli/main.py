@@ -190,6 +190,12 @@ def _cmd_bench(args: argparse.Namespace) -> int:
     return bench.main(args)
 
 
+# Commands defined in their own module under formation.tools.cli.commands: each module has
+# ``register(sub) -> dict[str, handler]`` that adds its subparsers (heavy imports inside handlers,
+# so that ``formation --help`` stays fast).
+COMMAND_MODULES: tuple[str, ...] = ()
+
+
 def build_parser() -> argparse.ArgumentParser:
     from pathlib import Path
 
@@ -379,6 +385,11 @@ def build_parser() -> argparse.ArgumentParser:
     )
     p.add_argument("--duration", type=float, default=None, metavar="S")
     commands["bench"] = _cmd_bench
+
+    import importlib
+
+    for name in COMMAND_MODULES:
+        commands.update(importlib.import_module(f"formation.tools.cli.commands.{name}").register(sub))
 
     parser.set_defaults(_commands=commands)
     return parser
