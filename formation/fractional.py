@@ -16,7 +16,19 @@ Truncating the memory (the "short memory principle") costs accuracy: for D^q the
 of a signal of size F is about |F w_L|/h^q with w_L ~ L^-(1+q) / Gamma(-q), so a window of
 L samples leaves an error of order F (L h)^-q / |Gamma(1-q)|, which for q = 0.22 decays very
 slowly (measured: 0.4 F to 0.7 F for a 2 s window, depending on the run's length). Use full
-memory for runs of tens of seconds.
+memory for runs of tens of seconds, or the bounded one:
+
+Bounded memory (``memory="bounded"``): the last ``LOCAL_SAMPLES`` samples are weighted exactly;
+the tail of the weights (j >= LOCAL_SAMPLES) is replaced by a sum of geometric sequences,
+``c_j ~ sum_l beta_l r_l^j``, so the tail's contribution is a few dozen running sums updated in
+O(1) per sample each: cost and memory per call are constant, whatever the run's length. The
+geometric sequences come from an integral representation of each scheme's weights, exact for
+every j (L1: ``b_j = (1-a)/Gamma(a) int_0^inf s^(a-2) (1 - e^-s) e^(-j s) ds``; GL:
+``w_k = 1/(Gamma(-q) Gamma(1+q)) int_0^inf e^(q s) (1 - e^-s)^q e^(-k s) ds``), discretised by the
+trapezoidal rule in log s (step ``TAIL_LOG_STEP``). Every tail weight up to ``TAIL_MAX_SAMPLES``
+samples is then within ``TAIL_WEIGHT_RTOL`` of the exact one (relative; tested), so the operator's
+value differs from full memory by at most that fraction of the tail's weighted absolute sum.
+Beyond ``TAIL_MAX_SAMPLES`` (2.8 h at 1 kHz) the weights' error grows slowly; nothing breaks.
 """
 
 from __future__ import annotations
@@ -24,6 +36,12 @@ from __future__ import annotations
 import math
 
 import numpy as np
+
+LOCAL_SAMPLES = 64  # bounded memory: samples weighted exactly (newest first)
+TAIL_LOG_STEP = 0.5  # trapezoidal step in log s of the tail's quadrature
+TAIL_MAX_SAMPLES = 10_000_000  # the tail's weights are accurate up to this many samples back
+TAIL_WEIGHT_RTOL = 1e-6  # stated bound on every tail weight's relative error (measured ~4e-7 worst)
+MEMORIES = ("full", "bounded")
 
 
 class _History:
@@ -71,6 +89,81 @@ class _History:
         return self._buf[:, self._head : self._cap]
 
 
+def _tail_nodes(decay_order: float) -> np.ndarray:
+    """Nodes s_l (log-spaced) of the tail quadrature for an integrand ~ s^decay_order near 0."""
+    # below s_lo the integrand's mass is < 1e-8 of the weight at j = TAIL_MAX_SAMPLES; above s_hi
+    # e^(-LOCAL_SAMPLES s) < e^-40
+    s_lo = 1e-8 ** (1.0 / decay_order) / TAIL_MAX_SAMPLES
+    s_hi = 40.0 / LOCAL_SAMPLES
+    x = np.arange(math.log(s_lo), math.log(s_hi) + TAIL_LOG_STEP, TAIL_LOG_STEP)
+    return np.exp(x)
+
+
+def l1_tail(a: float) -> tuple[np.ndarray, np.ndarray]:
+    """(s_l, beta_l) with ``b_j ~ sum_l beta_l exp(-s_l j)`` for the L1 weights of order a < 1."""
+    s = _tail_nodes(a)
+    return s, (1.0 - a) / math.gamma(a) * TAIL_LOG_STEP * s ** (a - 1.0) * -np.expm1(-s)
+
+
+def gl_tail(q: float) -> tuple[np.ndarray, np.ndarray]:
+    """(s_l, beta_l) with ``w_k ~ sum_l beta_l exp(-s_l k)`` for the GL weights of order q (k > q)."""
+    s = _tail_nodes(1.0 + q if q > -1.0 else 1.0)
+    return s, TAIL_LOG_STEP * s * np.exp(q * s) * (-np.expm1(-s)) ** q / (math.gamma(-q) * math.gamma(1.0 + q))
+
+
+class _ExponentialTail:
+    """``sum_{j >= n0} c_j x_(k-j)`` with ``c_j = sum_l beta_l r_l^j``: O(len(s)) per sample.
+
+    Mode l holds ``M_l = sum_(m>=0) r_l^m x_(k-n0-m)``; when sample k arrives, sample k-n0 leaves
+    the exact window and enters every mode: ``M_l <- r_l M_l + x_(k-n0)``.
+    """
+
+    def __init__(self, s: np.ndarray, beta: np.ndarray, n0: int, channels: int):
+        self._r = np.exp(-s)
+        self._coef = beta * np.exp(-n0 * s)  # beta_l r_l^n0
+        self._modes = np.zeros((channels, s.shape[0]))
+
+    def push(self, leaving: np.ndarray) -> None:
+        self._modes *= self._r
+        self._modes += leaving[:, None]
+
+    def value(self) -> np.ndarray:
+        return self._modes @ self._coef
+
+
+class _BoundedHistory:
+    """The last ``n0`` samples (newest first, as _History) plus the exponential tail of the rest."""
+
+    def __init__(self, channels: int, n0: int, tail: _ExponentialTail):
+        self._buf = np.zeros((channels, 2 * n0))
+        self._n0 = n0
+        self._head = 2 * n0  # valid slice [_head, _head + count)
+        self.count = 0
+        self.tail = tail
+
+    def push(self, x: np.ndarray) -> None:
+        n0 = self._n0
+        if self.count == n0:
+            self.tail.push(self._buf[:, self._head + n0 - 1].copy())  # the oldest leaves the window
+        else:
+            self.count += 1
+        if self._head == 0:  # move the newest n0 - 1 samples to the end, keep writing in front
+            self._buf[:, n0 + 1 :] = self._buf[:, : n0 - 1]
+            self._head = n0 + 1
+        self._head -= 1
+        self._buf[:, self._head] = x
+
+    def newest_first(self) -> np.ndarray:
+        return self._buf[:, self._head : self._head + self.count]
+
+
+def _check_memory(memory: str, window: int | None) -> None:
+    if memory not in MEMORIES:
+        raise ValueError(f"memory = {memory!r}: must be one of {', '.join(MEMORIES)}")
+    if memory == "bounded" and window is not None:
+        raise ValueError("memory = 'bounded' keeps the whole past at bounded cost: it takes no window")
+
+
 def _grow(weights: np.ndarray, needed: int, extend) -> np.ndarray:
     if weights.shape[0] >= needed:
         return weights
@@ -84,13 +177,19 @@ class GrunwaldLetnikov:
     identity exactly; ``q = 1`` the backward difference; ``q < 0`` a fractional integral.
     """
 
-    def __init__(self, q: float, h: float, channels: int = 1, window: int | None = None):
+    def __init__(self, q: float, h: float, channels: int = 1, window: int | None = None, memory: str = "full"):
         if h <= 0:
             raise ValueError(f"step h = {h} must be > 0")
+        _check_memory(memory, window)
         self.q, self.h = q, h
         self._scale = h ** (-q)
-        self._history = _History(channels, window)
-        self._w = self._weights(1024 if window is None else window)
+        self._bounded = memory == "bounded" and q != 0.0  # q = 0: weights 1, 0, 0, ...: no tail
+        if self._bounded:
+            s, beta = gl_tail(q)
+            self._history = _BoundedHistory(channels, LOCAL_SAMPLES, _ExponentialTail(s, beta, LOCAL_SAMPLES, channels))
+        else:
+            self._history = _History(channels, window)
+        self._w = self._weights(LOCAL_SAMPLES if self._bounded else 1024 if window is None else window)
 
     def _weights(self, n: int) -> np.ndarray:
         k = np.arange(1, n, dtype=float)
@@ -101,6 +200,8 @@ class GrunwaldLetnikov:
         self._history.push(x)
         hist = self._history.newest_first()
         n = hist.shape[1]
+        if self._bounded:
+            return self._scale * (hist @ self._w[:n] + self._history.tail.value())
         self._w = _grow(self._w, n, self._weights)
         return self._scale * (hist @ self._w[:n])
 
@@ -113,16 +214,23 @@ class CaputoL1:
     The first call (t = 0) returns 0: a Caputo derivative ignores the starting value.
     """
 
-    def __init__(self, a: float, h: float, channels: int = 1, window: int | None = None):
+    def __init__(self, a: float, h: float, channels: int = 1, window: int | None = None, memory: str = "full"):
         if not 0.0 < a <= 1.0:
             raise ValueError(f"Caputo L1 order a = {a} must be in (0, 1]")
         if h <= 0:
             raise ValueError(f"step h = {h} must be > 0")
+        _check_memory(memory, window)
         self.a, self.h = a, h
         self._scale = h ** (-a) / math.gamma(2.0 - a)
-        self._history = _History(channels, window)  # holds differences f_m - f_(m-1)
+        self._bounded = memory == "bounded" and a < 1.0  # a = 1: the backward difference, no tail
+        # the history holds differences f_m - f_(m-1)
+        if self._bounded:
+            s, beta = l1_tail(a)
+            self._history = _BoundedHistory(channels, LOCAL_SAMPLES, _ExponentialTail(s, beta, LOCAL_SAMPLES, channels))
+        else:
+            self._history = _History(channels, window)
         self._last: np.ndarray | None = None
-        self._b = self._weights(1024 if window is None else window)
+        self._b = self._weights(LOCAL_SAMPLES if self._bounded else 1024 if window is None else window)
         self._zero = np.zeros(channels)
 
     def _weights(self, n: int) -> np.ndarray:
@@ -144,5 +252,7 @@ class CaputoL1:
         self._last = x.copy()
         hist = self._history.newest_first()
         n = hist.shape[1]
+        if self._bounded:
+            return self._scale * (hist @ self._b[:n] + self._history.tail.value())
         self._b = _grow(self._b, n, self._weights)
         return self._scale * (hist @ self._b[:n])

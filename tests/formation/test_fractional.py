@@ -244,3 +244,68 @@ def test_two_channels_behave_like_two_scalar_operators(kind):
         single = run(make(1), x[:, c])[:, 0]
         np.testing.assert_allclose(both[:, c], single, rtol=1e-12, atol=1e-12)
     assert not np.allclose(both[:, 0], both[:, 1])
+
+
+# ---------------------------------------------------------------- bounded memory (exponential tail)
+
+from formation import fractional  # noqa: E402
+
+
+def exact_l1_weights(a: float, j: np.ndarray) -> np.ndarray:
+    return (j + 1.0) ** (1.0 - a) - j ** (1.0 - a)
+
+
+def exact_gl_weights(q: float, n: int) -> np.ndarray:
+    k = np.arange(1, n, dtype=float)
+    return np.concatenate([[1.0], np.cumprod(1.0 - (q + 1.0) / k)])
+
+
+@pytest.mark.parametrize("a", [0.78, 0.5, 0.2, 0.95])
+def test_l1_tail_weights_within_the_stated_tolerance_up_to_the_stated_length(a):
+    s, beta = fractional.l1_tail(a)
+    j = np.unique(np.logspace(math.log10(fractional.LOCAL_SAMPLES), 7, 300).astype(np.int64)).astype(float)
+    approx = (beta[None, :] * np.exp(-np.outer(j, s))).sum(axis=1)
+    assert np.abs(approx / exact_l1_weights(a, j) - 1.0).max() < fractional.TAIL_WEIGHT_RTOL
+
+
+@pytest.mark.parametrize("q", [0.22, 0.5, -0.3, 0.8])
+def test_gl_tail_weights_within_the_stated_tolerance_up_to_the_stated_length(q):
+    s, beta = fractional.gl_tail(q)
+    n = fractional.TAIL_MAX_SAMPLES + 1
+    exact = exact_gl_weights(q, n)
+    k = np.unique(np.logspace(math.log10(fractional.LOCAL_SAMPLES), 7, 300).astype(np.int64))
+    approx = (beta[None, :] * np.exp(-np.outer(k.astype(float), s))).sum(axis=1)
+    assert np.abs(approx / exact[k] - 1.0).max() < fractional.TAIL_WEIGHT_RTOL
+
+
+@pytest.mark.parametrize(
+    "make", [lambda m: CaputoL1(A, 1e-3, 2, memory=m), lambda m: GrunwaldLetnikov(Q, 1e-3, 2, memory=m)]
+)
+def test_bounded_memory_equals_full_memory_within_the_bound(make):
+    rng = np.random.default_rng(7)
+    n = 12_000
+    t = np.arange(n)[:, None] * 1e-3
+    x = np.cumsum(rng.normal(size=(n, 2)), axis=0) * 0.01 + np.sin(t * np.array([1.0, 3.0]))
+    full, bounded = make("full"), make("bounded")
+    y_full = run(full, x)
+    y_bounded = run(bounded, x)
+    # identical while the whole past fits in the exact window
+    assert np.array_equal(y_full[: fractional.LOCAL_SAMPLES], y_bounded[: fractional.LOCAL_SAMPLES])
+    scale = np.abs(y_full).max()
+    assert np.abs(y_full - y_bounded).max() <= 10 * fractional.TAIL_WEIGHT_RTOL * scale
+    assert not np.array_equal(y_full, y_bounded)  # the tail really is approximated, not kept
+
+
+def test_bounded_memory_keeps_constant_storage():
+    op = CaputoL1(A, 1e-3, 2, memory="bounded")
+    for v in np.linspace(0.0, 1.0, 5_000):
+        op.step(np.array([v, -v]))
+    sizes = {arr.size for arr in vars(op._history).values() if isinstance(arr, np.ndarray)}
+    assert max(sizes) <= 4 * fractional.LOCAL_SAMPLES
+
+
+def test_bad_memory_choices_are_refused_with_the_reason():
+    with pytest.raises(ValueError, match="memory = 'short'"):
+        CaputoL1(A, 1e-3, memory="short")
+    with pytest.raises(ValueError, match="takes no window"):
+        GrunwaldLetnikov(Q, 1e-3, window=100, memory="bounded")
