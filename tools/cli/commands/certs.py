@@ -1,0 +1,91 @@
+"""``formation certs``: a CA and one certificate per role (and optionally passwords) for secure runs."""
+
+from __future__ import annotations
+
+import argparse
+import sys
+from collections.abc import Callable
+from pathlib import Path
+
+HELP = """\
+Writes DIR/ca.pem and ca.key (the CA), and DIR/<role>.pem and <role>.key per role (agent/3 ->
+agent-3.pem): X.509 v3, ECDSA P-256, usable to listen and to connect (serverAuth + clientAuth),
+subjectAltName localhost, 127.0.0.1 and every --host. DIR is created with mode 0700, every file
+0600; private keys are never printed. Give each host ca.pem and its own role's pair only; keep
+ca.key where certificates are made. See docs/security.md.
+
+  formation certs --out certs --scenario paper            every role of a run of the paper scenario
+  formation certs --out certs --roles plant/3-4 --reuse-ca --host robot3.lab    a bridge added later
+"""
+
+
+def _parse_bridge(text: str | None) -> tuple[int, ...]:
+    if not text:
+        return ()
+    try:
+        return tuple(int(x) for x in text.split(","))
+    except ValueError:
+        raise ValueError(f"--bridge {text!r}: expected robot ids separated by commas, e.g. 3,4") from None
+
+
+def _roles(args: argparse.Namespace) -> list[str]:
+    if args.roles and args.scenario:
+        raise ValueError("give --roles or --scenario, not both")
+    if args.roles:
+        return [r.strip() for r in args.roles.split(",") if r.strip()]
+    if args.scenario:
+        from formation import scenario
+        from formation.net.access import scenario_roles
+
+        return scenario_roles(scenario.load(args.scenario), _parse_bridge(args.bridge))
+    raise ValueError("give the roles: --roles plant,leader,agent/1,...,monitor,launcher or --scenario NAME|FILE")
+
+
+def _cmd_certs(args: argparse.Namespace) -> int:
+    from formation.net.access import AccessError
+    from formation.net.certs import CertError, make_certs, make_users
+
+    try:
+        roles = _roles(args)
+        pairs = make_certs(args.out, roles, tuple(args.host), args.days, args.overwrite, args.reuse_ca)
+        users = make_users(args.out, roles) if args.usrpwd else None
+    except (CertError, AccessError, ValueError) as exc:
+        print(f"formation certs: {exc}", file=sys.stderr)
+        return 2
+    print(f"certificates in {args.out} (CA: ca.pem; keep ca.key off the robots):")
+    for p in pairs:
+        print(f"  {p.role:12s} {p.cert.name} {p.key.name}")
+    if users is not None:
+        print(f"passwords: <role>.pwd; the hub's users file: {users.name}")
+    return 0
+
+
+def register(sub: argparse._SubParsersAction) -> dict[str, Callable[[argparse.Namespace], int]]:
+    p = sub.add_parser(
+        "certs",
+        help="make a CA and one certificate per role for --secure runs",
+        description=HELP,
+        formatter_class=argparse.RawDescriptionHelpFormatter,
+    )
+    p.add_argument("--out", type=Path, required=True, metavar="DIR", help="certificate directory (made 0700)")
+    p.add_argument(
+        "--roles", default=None, metavar="LIST", help="roles separated by commas, e.g. plant,agent/1,monitor"
+    )
+    p.add_argument("--scenario", default=None, metavar="NAME|FILE", help="every role of a run of this scenario")
+    p.add_argument(
+        "--bridge", default=None, metavar="IDS", help="with --scenario: robots driven by a bridge (plant/<ids> roles)"
+    )
+    p.add_argument(
+        "--host",
+        action="append",
+        default=[],
+        metavar="NAME",
+        help="DNS name or IP address peers dial to reach a process (added to localhost, 127.0.0.1); repeatable",
+    )
+    p.add_argument("--days", type=int, default=365, metavar="N", help="validity in days (default 365)")
+    p.add_argument("--overwrite", action="store_true", help="replace an existing CA (its certificates stop working)")
+    p.add_argument("--reuse-ca", action="store_true", help="sign the new certificates with the existing CA")
+    p.add_argument(
+        "--usrpwd", action="store_true", help="also a password per role (<role>.pwd) and the hub's users.txt"
+    )
+    return {"certs": _cmd_certs}
