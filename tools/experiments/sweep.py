@@ -205,6 +205,65 @@ def _run_point(args: tuple[str, str, Point, str, bool]) -> dict[str, Any]:
     return json.loads((run_dir / "metrics.json").read_text())
 
 
+def _run_point_files(args: tuple[str, str, Point, bool]) -> tuple[dict[str, Any], dict[str, bytes]]:
+    """Worker on another machine: run one point in a scratch folder; return its metrics and files.
+
+    A cluster's workers need not share a file system with the client, so the files travel back as
+    bytes and the client writes them where a local run would have (resume then works the same way).
+    """
+    import tempfile
+
+    base_text, spec_text, point, rerun = args
+    with tempfile.TemporaryDirectory(prefix="formation-sweep-") as tmp:
+        spec_file = Path(tmp) / "spec.toml"
+        spec_file.write_text(spec_text)
+        metrics = _run_point((base_text, str(spec_file), point, tmp, rerun))
+        run_dir = Path(tmp) / "runs" / point.id
+        files = {p.name: p.read_bytes() for p in run_dir.iterdir() if p.is_file()}
+    return metrics, files
+
+
+def _dask_client(address: str):
+    """A distributed Client: ``local`` starts a LocalCluster here; anything else is a scheduler address."""
+    try:
+        from distributed import Client, LocalCluster
+    except ImportError as exc:
+        raise ScenarioError("--dask needs the optional extra 'dask': pip install 'formation-hil[dask]'") from exc
+    if address == "local":
+        # processes, one thread each: the simulation is pure Python + numpy, threads would share a GIL
+        cluster = LocalCluster(
+            n_workers=os.cpu_count() or 1, threads_per_worker=1, processes=True, dashboard_address=None
+        )
+        return Client(cluster), cluster
+    try:
+        return Client(address, timeout="20s"), None
+    except OSError as exc:
+        raise ScenarioError(f"--dask {address}: no Dask scheduler reachable there ({exc})") from exc
+
+
+def _run_on_dask(address: str, base_text: str, spec: SweepSpec, todo: list[Point], out: Path, rerun: bool, progress):
+    """Run the points on a Dask cluster; yield (point, metrics) as they finish, files written under ``out``."""
+    from distributed import as_completed
+
+    client, cluster = _dask_client(address)
+    try:
+        spec_text = Path(spec.source).read_text()
+        futures = {client.submit(_run_point_files, (base_text, spec_text, p, rerun), pure=False): p for p in todo}
+        for n, fut in enumerate(as_completed(futures), 1):
+            p = futures[fut]
+            metrics, files = fut.result()
+            run_dir = out / "runs" / p.id
+            run_dir.mkdir(parents=True, exist_ok=True)
+            for name, data in files.items():
+                (run_dir / name).write_bytes(data)
+            progress(n, len(todo))
+            yield p, metrics
+    finally:
+        client.close()
+        if cluster is not None:
+            cluster.close()
+
+
 def _run_networked(base: Scenario, spec: SweepSpec, point: Point, out: Path, clock: str, rerun: bool) -> dict[str, Any]:
     from formation.tools.launcher.launcher import Launcher
 
@@ -272,8 +331,18 @@ def run_sweep(
     networked: bool = False,
     jobs: int | None = None,
     rerun: bool = False,
+    dask: str | None = None,
 ) -> int:
-    """Run (or resume) a sweep; ``rerun`` also writes each run's ``recording.rrd``."""
+    """Run (or resume) a sweep; ``rerun`` also writes each run's ``recording.rrd``.
+
+    ``dask``: run the in-process points on a Dask distributed cluster instead of the local process
+    pool (``"local"`` starts a LocalCluster; else a scheduler address such as ``tcp://host:8786``).
+    The results are the same: every point is a deterministic run of its own scenario.
+    """
+    if dask is not None and (clock != "lockstep" or networked):
+        raise ScenarioError(
+            "--dask runs the in-process lockstep points: it does not combine with --networked or --clock wall"
+        )
     spec = load_spec(spec_path)
     out = Path(out)
     out.mkdir(parents=True, exist_ok=True)
@@ -291,10 +360,14 @@ def run_sweep(
     print(
         f"sweep {spec.source.name}: {len(points)} runs ({len(done)} already in {out}), clock {clock}"
         f"{' networked' if networked or clock == 'wall' else ' in-process'}"
+        f"{f' on Dask ({dask})' if dask else ''}"
     )
     progress = Progress("sweep", unit="runs")
     t0 = time.monotonic()
-    if todo and clock == "lockstep" and not networked:
+    if todo and dask is not None:
+        for p, m in _run_on_dask(dask, base_text, spec, todo, out, rerun, progress):
+            done[p] = m
+    elif todo and clock == "lockstep" and not networked:
         jobs = jobs or os.cpu_count() or 1
         ctx = multiprocessing.get_context("spawn")  # never fork a process that may hold a Zenoh session
         with ctx.Pool(jobs) as pool:

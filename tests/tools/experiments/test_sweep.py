@@ -79,3 +79,34 @@ def test_sweep_writes_rows_that_equal_single_runs_and_resumes(tmp_path, capsys):
 def test_a_bad_spec_is_rejected_naming_the_key(tmp_path, text, key):
     with pytest.raises(ScenarioError, match=key):
         load_spec(write(tmp_path, text))
+
+
+def test_sweep_on_a_local_dask_cluster_equals_the_local_pool_and_resumes(tmp_path):
+    pytest.importorskip("distributed", reason="the optional extra 'dask' is not installed")
+    spec_path = write(
+        tmp_path,
+        """
+        base = "paper-100hz"
+        duration_s = 0.5
+        controllers = ["soca"]
+        seeds = [1, 2]
+        [[grids]]
+        loss = [0.0, 0.3]
+        """,
+    )
+    local, on_dask = tmp_path / "local", tmp_path / "dask"
+    assert run_sweep(spec_path, local, jobs=2) == 0
+    assert run_sweep(spec_path, on_dask, dask="local") == 0
+    assert (local / "results.csv").read_text() == (on_dask / "results.csv").read_text()
+    # the files came back from the workers to where a local run writes them
+    point_dirs = sorted(p.name for p in (on_dask / "runs").iterdir())
+    assert len(point_dirs) == 4 and all((on_dask / "runs" / d / "metrics.json").is_file() for d in point_dirs)
+    before = {d: (on_dask / "runs" / d / "metrics.json").stat().st_mtime_ns for d in point_dirs}
+    assert run_sweep(spec_path, on_dask, dask="local") == 0  # resumes: nothing left to run
+    assert before == {d: (on_dask / "runs" / d / "metrics.json").stat().st_mtime_ns for d in point_dirs}
+
+
+def test_dask_does_not_combine_with_networked_runs(tmp_path):
+    spec_path = write(tmp_path, SPEC)
+    with pytest.raises(ScenarioError, match="--dask runs the in-process lockstep points"):
+        run_sweep(spec_path, tmp_path / "out", networked=True, dask="local")
