@@ -316,6 +316,7 @@ def parse(data: dict, source: str) -> Scenario:
             fail(where, "id", fid, f"duplicate robot id (already used by the {seen[fid]})")
         seen[fid] = f"follower in followers[{k}]"
         offset = coerce(tuple[float, float], required(ft, "offset_m", where), where, "offset_m")
+        require(all(math.isfinite(v) for v in offset), where, "offset_m", list(offset), "must be finite")
         hears = coerce(tuple[int, ...], required(ft, "hears", where), where, "hears")
         require(len(hears) > 0, where, "hears", list(hears), "a follower must hear from at least one robot")
         require(len(set(hears)) == len(hears), where, "hears", list(hears), "lists a robot twice")

@@ -124,11 +124,32 @@ class Adfoftsmc(FormationLaw):
         super().__init__(gains, kappa, h)
         g = gains
         self.integer_order = g.order == 1.0
+        self._memory_kappa = kappa  # the number of inputs the fractional memory belongs to
+        self.memory_restarts = 0  # steps at which a change of the input set restarted the memory
+        self._new_memory()
+        self.phi, self.eps = g.widths(h)
+        self.rho = np.full(2, g.rho0)
+
+    def _new_memory(self) -> None:
+        """Fresh fractional operators: the memory starts at the next sample, as at the law's start."""
+        g, h = self.gains, self.h
         window = g.window(h)
         self._caputo = None if self.integer_order else CaputoL1(g.order, h, channels=2, window=window)
         self._rl = None if self.integer_order else GrunwaldLetnikov(1.0 - g.order, h, channels=2, window=window)
-        self.phi, self.eps = g.widths(h)
-        self.rho = np.full(2, g.rho0)
+
+    def _check_inputs(self) -> None:
+        """Restart the memory when the number of inputs used (``kappa``, set by the follower) changes.
+
+        e_i is a sum over the inputs used: when one becomes usable after the law started (a later
+        first message, an input back from an outage) or stops being usable, e_i jumps by that
+        input's term, and the L1 scheme would multiply the jump by h^-a / Gamma(2-a) (39 at 100 Hz)
+        in S and then in u. After the change e_i is another signal; its memory starts with it.
+        """
+        if self.kappa != self._memory_kappa:
+            self._memory_kappa = self.kappa
+            if not self.integer_order:
+                self._new_memory()
+                self.memory_restarts += 1
 
     def _switch(self, s: np.ndarray) -> np.ndarray:
         if self.gains.switching == "sign":
@@ -137,6 +158,7 @@ class Adfoftsmc(FormationLaw):
 
     def step(self, e, edot, coupling, neighbour_abs_s):
         g = self.gains
+        self._check_inputs()
         term, slope = terminal(e, g.power, g.terminal_patch)
         d_a_e = edot if self.integer_order else self._caputo.step(e)
         s = d_a_e + g.alpha1 * e + g.alpha2 * term

@@ -34,11 +34,30 @@ class AdfoftsmcPaper(FormationLaw):
 
     def __init__(self, gains: PaperGains, kappa: float, h: float):
         super().__init__(gains, kappa, h)
-        self._caputo = None if gains.order == 1.0 else CaputoL1(gains.order, h, channels=2, window=gains.window(h))
+        self._memory_kappa = kappa
+        self.memory_restarts = 0
+        self._new_memory()
         self.rho = np.full(2, gains.rho0)
+
+    def _new_memory(self) -> None:
+        g = self.gains
+        self._caputo = None if g.order == 1.0 else CaputoL1(g.order, self.h, channels=2, window=g.window(self.h))
+
+    def _check_inputs(self) -> None:
+        """As in the consistent law: a change of the input set restarts the Caputo memory of e.
+
+        Not part of the printed law, which assumes every input from t = 0; without it S (and so
+        sign(S) and the adaptation) would see the jump of e times h^-a / Gamma(2-a).
+        """
+        if self.kappa != self._memory_kappa:
+            self._memory_kappa = self.kappa
+            if self._caputo is not None:
+                self._new_memory()
+                self.memory_restarts += 1
 
     def step(self, e, edot, coupling, neighbour_abs_s):
         g = self.gains
+        self._check_inputs()
         term, slope = terminal(e, g.power, g.terminal_patch)
         d_a_e = edot if self._caputo is None else self._caputo.step(e)
         s = d_a_e + g.alpha1 * e + g.alpha2 * term

@@ -153,6 +153,16 @@ BAD = {
         "initial_pose = [0.10, nan, 0.0]",
         ["followers[0].initial_pose", "nan"],
     ),
+    "nan-in-offset": (
+        "offset_m = [-0.125, 0.2165]",
+        "offset_m = [-0.125, nan]",
+        ["followers[0].offset_m", "nan", "must be finite"],
+    ),
+    "inf-in-offset": (
+        "offset_m = [-0.5, 0.0]",
+        "offset_m = [inf, 0.0]",
+        ["followers[2].offset_m", "inf", "must be finite"],
+    ),
     "bad-gain": ("k_p = 6.0\nk_v = 4.0", "k_p = -6.0\nk_v = 4.0", ["gains.soca.k_p", "-6.0", "> 0"]),
     "unknown-controller": ('controller = "adfoftsmc"', 'controller = "pid"', ["controller", "'pid'", "unknown law"]),
     "invalid-toml": ("seed = 1\n", "seed = = 1\n", ["not valid TOML", "line 10"]),
