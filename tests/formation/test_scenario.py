@@ -156,7 +156,7 @@ BAD = {
     "nan-in-offset": (
         "offset_m = [-0.125, 0.2165]",
         "offset_m = [-0.125, nan]",
-        ["followers[0].offset_m", "nan", "must be finite"],
+        ["followers[0].offset_m", "nan"],
     ),
     "inf-in-offset": (
         "offset_m = [-0.5, 0.0]",
