@@ -88,17 +88,18 @@ class Run:
 
     @property
     def time_s(self) -> np.ndarray:
-        return self._need("time")
+        return self.array("time")
 
     @property
     def E_m(self) -> np.ndarray:
-        return self._need("E")
+        return self.array("E")
 
     @property
     def errors_m(self) -> np.ndarray:
-        return self._need("errors")
+        return self.array("errors")
 
-    def _need(self, key: str) -> np.ndarray:
+    def array(self, key: str) -> np.ndarray:
+        """``series[key]``, or RunDirError naming the missing array."""
         if key not in self.series:
             raise RunDirError(f"{self.path}: no time series {key!r} (timeseries.npz is missing or incomplete)")
         return self.series[key]
@@ -156,9 +157,9 @@ class Run:
         s = self.scenario()
         r = RunRecord(s)
         for key in ("states", "errors", "torques", "u", "S", "rho"):
-            setattr(r, key, self._need(key))
-        r.t = self._need("time")
-        r.t_control = self._need("time_control")
+            setattr(r, key, self.array(key))
+        r.t = self.array("time")
+        r.t_control = self.array("time_control")
         return r
 
     def tidy(self) -> dict[str, dict[str, np.ndarray]]:
