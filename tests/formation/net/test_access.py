@@ -1,0 +1,252 @@
+"""Authenticated links and per-role access control, with real Zenoh sessions on 127.0.0.1.
+
+The topology is the launcher's: the launcher listens on a known port, every other process connects
+to it and listens itself (tls/127.0.0.1:0), so gossip builds a full mesh of direct links and every
+receiver enforces the policy on its own ingress.
+"""
+
+from __future__ import annotations
+
+import threading
+import time
+import uuid
+from contextlib import ExitStack
+
+import pytest
+
+pytest.importorskip("cryptography")
+import zenoh  # noqa: E402
+
+from formation.net.access import (  # noqa: E402
+    AccessError,
+    access_policy,
+    as_tls,
+    role_puts,
+    scenario_roles,
+    secure_config,
+    usrpwd_config,
+    zenoh_config,
+)
+from formation.net.bus import Keys  # noqa: E402
+from formation.net.certs import make_certs, make_users  # noqa: E402
+from tests.procs import free_port  # noqa: E402
+
+pytestmark = pytest.mark.network
+
+
+@pytest.fixture(scope="module")
+def tls_dir(tmp_path_factory, paper):
+    d = tmp_path_factory.mktemp("tls") / "certs"
+    make_certs(d, scenario_roles(paper) + ["plant/3-4"])
+    make_users(d, scenario_roles(paper))
+    return d
+
+
+@pytest.fixture
+def ns() -> str:
+    return f"acl-{uuid.uuid4().hex[:8]}"
+
+
+class Received:
+    """Payloads delivered to a subscriber, with a wait for the expected ones."""
+
+    def __init__(self) -> None:
+        self.items: list[tuple[str, bytes]] = []
+        self._cond = threading.Condition()
+
+    def __call__(self, sample: zenoh.Sample) -> None:
+        with self._cond:
+            self.items.append((str(sample.key_expr), sample.payload.to_bytes()))
+            self._cond.notify_all()
+
+    def payloads(self) -> set[bytes]:
+        with self._cond:
+            return {p for _, p in self.items}
+
+    def wait(self, want: set[bytes], timeout_s: float = 10.0) -> set[bytes]:
+        """Wait until every payload of ``want`` arrived, then a grace for stragglers; returns all."""
+        deadline = time.monotonic() + timeout_s
+        with self._cond:
+            while not want <= {p for _, p in self.items} and time.monotonic() < deadline:
+                self._cond.wait(0.05)
+        time.sleep(0.3)  # anything forged would have travelled the same links in this time
+        return self.payloads()
+
+
+def _until(pred, timeout_s: float = 10.0) -> bool:
+    deadline = time.monotonic() + timeout_s
+    while time.monotonic() < deadline:
+        if pred():
+            return True
+        time.sleep(0.05)
+    return pred()
+
+
+def _peers(s: zenoh.Session) -> set[str]:
+    return {str(z) for z in s.info.peers_zid()}
+
+
+def _mesh(stack: ExitStack, tls_dir, paper, ns: str, port: int, roles: list[str]) -> dict[str, zenoh.Session]:
+    """The launcher listening on ``port``, the other roles connecting to it and listening themselves."""
+    policy = access_policy(paper, ns)
+    cfg = secure_config("launcher", tls_dir, [f"tls/127.0.0.1:{port}"], [], policy)
+    sessions = {"launcher": stack.enter_context(zenoh.open(zenoh_config(cfg)))}
+    for role in roles:
+        cfg = secure_config(role, tls_dir, [], [as_tls(f"tcp/127.0.0.1:{port}")], policy)
+        sessions[role] = stack.enter_context(zenoh.open(zenoh_config(cfg)))
+    n = len(sessions) - 1
+    assert _until(lambda: all(len(_peers(s)) >= n for s in sessions.values())), "the mesh did not form"
+    return sessions
+
+
+def test_each_role_may_put_only_its_own_keys(paper):
+    k = Keys("t")
+    assert role_puts("agent/3", paper, k) == [k.cmd(3), k.share(3), k.diag("agent/3")]
+    assert role_puts("leader", paper, k) == [k.cmd(6), k.share(6), k.diag("leader")]
+    assert role_puts("plant", paper, k) == [*(k.sensor(r) for r in range(1, 7)), k.clock, k.diag("plant")]
+    assert role_puts("plant/3-4", paper, k) == [k.sensor(3), k.sensor(4), k.clock, k.diag("plant/3-4")]
+    assert role_puts("monitor", paper, k) == [k.diag("monitor")]
+    assert role_puts("launcher", paper, k) == [k.start, k.stop, k.diag("launcher")]
+    assert scenario_roles(paper, bridged=(3, 4))[:2] == ["plant/1-2-5-6", "plant/3-4"]
+    with pytest.raises(AccessError, match="robot 6 is not a follower"):
+        role_puts("agent/6", paper, k)
+    with pytest.raises(AccessError, match="robot 7 is not in"):
+        access_policy(paper, "t", roles=["plant/3-7"])
+    policy = access_policy(paper, "t")
+    assert policy["default_permission"] == "deny"
+    subjects = {s["id"]: s["cert_common_names"] for s in policy["subjects"]}
+    assert subjects["role-agent-3"] == ["agent-3"]
+
+
+def test_an_agent_cannot_command_another_robot_and_only_the_launcher_starts(tls_dir, paper, ns):
+    k = Keys(ns)
+    with ExitStack() as stack:
+        s = _mesh(stack, tls_dir, paper, ns, free_port(), ["plant", "agent/3", "agent/2"])
+        at_plant, at_launcher = Received(), Received()
+        for key in (f"{k.root}/robot/*/cmd", f"{k.root}/robot/*/share", k.start):
+            stack.enter_context(s["plant"].declare_subscriber(key, at_plant))
+        stack.enter_context(s["launcher"].declare_subscriber(f"{k.root}/robot/*/cmd", at_launcher))
+        time.sleep(0.5)  # subscriptions reach every peer
+        s["agent/2"].put(k.cmd(3), b"agent-2 commands robot 3")
+        s["agent/2"].put(k.share(3), b"agent-2 shares as robot 3")
+        s["agent/2"].put(k.cmd(2), b"agent-2 commands robot 2")
+        s["agent/3"].put(k.cmd(3), b"agent-3 commands robot 3")
+        s["agent/3"].put(k.start, b"agent-3 starts the run")
+        s["plant"].put(k.cmd(3), b"plant commands robot 3")
+        s["launcher"].put(k.start, b"launcher starts the run")
+        want = {b"agent-2 commands robot 2", b"agent-3 commands robot 3", b"launcher starts the run"}
+        # the plant's own put reaches its own subscriber locally (no link, no check): it is checked
+        # at the launcher below
+        got = at_plant.wait(want) - {b"plant commands robot 3"}
+        assert got == want
+        # the launcher receives on the links the others opened to it: the same rules hold there
+        assert at_launcher.wait({b"agent-2 commands robot 2", b"agent-3 commands robot 3"}) == {
+            b"agent-2 commands robot 2",
+            b"agent-3 commands robot 3",
+        }
+
+
+def test_liveliness_barrier_works_and_a_role_cannot_claim_another_token(tls_dir, paper, ns):
+    k = Keys(ns)
+    with ExitStack() as stack:
+        s = _mesh(stack, tls_dir, paper, ns, free_port(), ["agent/2", "monitor"])
+        stack.enter_context(s["agent/2"].liveliness().declare_token(k.alive("agent/2")))
+        stack.enter_context(s["agent/2"].liveliness().declare_token(k.alive("leader")))  # forged
+        stack.enter_context(s["monitor"].liveliness().declare_token(k.alive("monitor")))
+        time.sleep(0.5)
+        alive: set[str] = set()
+        # declared after the tokens: the history path of the start barrier
+        stack.enter_context(
+            s["launcher"]
+            .liveliness()
+            .declare_subscriber(k.alive_all, lambda smp: alive.add(k.role_of(str(smp.key_expr))), history=True)
+        )
+        assert _until(lambda: {"agent/2", "monitor"} <= alive)
+        time.sleep(0.3)
+        assert alive == {"agent/2", "monitor"}
+
+
+def test_a_peer_without_a_valid_certificate_cannot_connect(tls_dir, paper, ns, tmp_path):
+    k = Keys(ns)
+    port = free_port()
+    policy = access_policy(paper, ns)
+    foreign = tmp_path / "foreign"
+    make_certs(foreign, ["agent/3"])  # right CN, wrong CA
+    intruders = {}
+    plain = zenoh_config(
+        {
+            "mode": "peer",
+            "connect": {"endpoints": [f"tcp/127.0.0.1:{port}"]},
+            "scouting": {"multicast": {"enabled": False}},
+        }
+    )
+    no_cert = secure_config("agent/3", tls_dir, [], [f"tls/127.0.0.1:{port}"])
+    tls = no_cert["transport"]["link"]["tls"]
+    tls["enable_mtls"] = False
+    for field in ("connect_private_key", "connect_certificate", "listen_private_key", "listen_certificate"):
+        del tls[field]
+    no_cert["listen"]["endpoints"] = []
+    wrong_ca = secure_config("agent/3", foreign, [], [f"tls/127.0.0.1:{port}"])
+    wrong_ca["transport"]["link"]["tls"]["root_ca_certificate"] = str(tls_dir / "ca.pem")  # it trusts us
+    with ExitStack() as stack:
+        launcher = stack.enter_context(
+            zenoh.open(zenoh_config(secure_config("launcher", tls_dir, [f"tls/127.0.0.1:{port}"], [], policy)))
+        )
+        got = Received()
+        stack.enter_context(launcher.declare_subscriber(f"{k.root}/**", got))
+        intruders["plain tcp"] = stack.enter_context(zenoh.open(plain))
+        intruders["tls, no certificate"] = stack.enter_context(zenoh.open(zenoh_config(no_cert)))
+        intruders["certificate of another CA"] = stack.enter_context(zenoh.open(zenoh_config(wrong_ca)))
+        # the control: a genuine agent-3 on the same port at the same time gets through
+        cfg = secure_config("agent/3", tls_dir, [], [f"tls/127.0.0.1:{port}"], policy)
+        agent3 = stack.enter_context(zenoh.open(zenoh_config(cfg)))
+        assert _until(lambda: str(agent3.info.zid()) in _peers(launcher))
+        time.sleep(1.0)  # every intruder had time for its handshake
+        linked = _peers(launcher)
+        for name, session in intruders.items():
+            assert str(session.info.zid()) not in linked, name
+            session.put(k.cmd(3), f"intruder: {name}".encode())
+        agent3.put(k.cmd(3), b"agent-3 commands robot 3")
+        assert got.wait({b"agent-3 commands robot 3"}) == {b"agent-3 commands robot 3"}
+
+
+def test_username_password_through_a_router_enforces_the_same_policy(tls_dir, paper, ns):
+    k = Keys(ns)
+    port = free_port()
+    policy = access_policy(paper, ns, identity="usernames")
+    hub = usrpwd_config("launcher", tls_dir, [f"tcp/127.0.0.1:{port}"], [], policy, mode="router")
+    with ExitStack() as stack:
+        stack.enter_context(zenoh.open(zenoh_config(hub)))
+        s = {
+            role: stack.enter_context(
+                zenoh.open(zenoh_config(usrpwd_config(role, tls_dir, [], [f"tcp/127.0.0.1:{port}"])))
+            )
+            for role in ("plant", "agent/2", "agent/3")
+        }
+        wrong = usrpwd_config("agent/3", tls_dir, [], [f"tcp/127.0.0.1:{port}"])
+        wrong["transport"]["auth"]["usrpwd"]["password"] = "guessed"
+        wrong["connect"]["timeout_ms"] = 1000
+        with pytest.raises(zenoh.ZError):  # a client that cannot reach its router fails to open
+            zenoh.open(zenoh_config(wrong))
+        assert all(len(list(c.info.routers_zid())) == 1 for c in s.values())
+        got = Received()
+        stack.enter_context(s["plant"].declare_subscriber(f"{k.root}/robot/*/cmd", got))
+        time.sleep(0.5)
+        s["agent/2"].put(k.cmd(3), b"agent-2 commands robot 3")
+        s["agent/2"].put(k.cmd(2), b"agent-2 commands robot 2")
+        s["agent/3"].put(k.cmd(3), b"agent-3 commands robot 3")
+        want = {b"agent-2 commands robot 2", b"agent-3 commands robot 3"}
+        assert got.wait(want) == want
+
+
+def test_secure_configs_refuse_insecure_endpoints_and_missing_files(tls_dir, tmp_path):
+    with pytest.raises(AccessError, match="needs tls/ endpoints"):
+        secure_config("agent/3", tls_dir, [], ["tcp/127.0.0.1:7447"])
+    with pytest.raises(
+        AccessError, match=r"agent-1\.key: missing; make it with: formation certs --out .* --roles agent/1"
+    ):
+        make_certs(tmp_path / "c", ["agent/2"])
+        secure_config("agent/1", tmp_path / "c", [], ["tls/127.0.0.1:7447"])
+    with pytest.raises(AccessError, match="router topology"):
+        usrpwd_config("agent/3", tls_dir, [], ["tcp/127.0.0.1:7447"], mode="peer")
+    assert as_tls("tcp/127.0.0.1:7447") == "tls/127.0.0.1:7447"
