@@ -1,10 +1,18 @@
-"""The wire contract in code: message schemas, encoding (msgpack) and validation.
+"""The wire contract in code: encoding (msgpack) and validation of every message, schema version 2.
 
-``docs/wire-contract.md`` is the normative description; this module implements it. Every message
-is a msgpack map with an envelope (``v`` schema version, ``type``, ``sender``, ``seq``,
-``sent_s``) and the fields of its type. :func:`decode` checks version, type, field types, shapes
-and finiteness, and raises :class:`WireError` naming the problem; receivers count and drop such
-messages, they never crash on them.
+``docs/wire-contract.md`` is the normative description; the table of fields, types, units and
+ranges it shows is :mod:`formation.net.wire_schema`, and this module validates against that table.
+Every message is a msgpack map with an envelope (``v`` schema version, ``type``, ``sender``, ``seq``,
+``sent_s``) and the fields of its type. :func:`decode` checks version, type, field types, shapes,
+finiteness and ranges, and raises :class:`WireError` (and nothing else, for any input) with a
+:class:`Reason`; receivers count and drop such messages, they never crash on them. The
+plausibility checks that need the run's context (who owns a key, the schedule) are the pure
+functions of :mod:`formation.net.wire_checks`.
+
+Two decoders accept exactly the same messages: :func:`decode_reference` (msgpack and Python checks;
+it names the reason of a rejection) and, for the hot types (sensor, cmd, share, clock), msgspec's
+typed decoder (:mod:`formation.net.wire_fast`, several times faster). :func:`decode` tries the fast
+one and lets the reference name the reason when it refuses.
 
 Floats are msgpack float64, so a value survives the round trip bit for bit (the lockstep run's
 equality with the in-process simulation depends on it).
@@ -21,70 +29,39 @@ import msgpack
 import numpy as np
 
 from ..messages import SensorSample, SharedState, WheelCommand
+from .wire_schema import ENCODING, ENVELOPE, KNOWN_VERSIONS, MESSAGES, SCHEMA_VERSION, Field, Reason
 
-SCHEMA_VERSION = 1
-ENCODING = "application/msgpack"
+# The version the project's processes put on what they send. They send 1 until each of them does
+# everything version 2 asks (docs/wire-contract.md, "What each process must do"); then this becomes
+# SCHEMA_VERSION. Receivers accept both (see "Versions" on the page).
+SENT_VERSION = 1
+
+__all__ = [
+    "ENCODING",
+    "KNOWN_VERSIONS",
+    "SCHEMA_VERSION",
+    "SENT_VERSION",
+    "Envelope",
+    "Reason",
+    "WireError",
+    "decode",
+    "decode_reference",
+    "encode",
+]
 
 
 class WireError(ValueError):
-    """A received message does not satisfy the contract. ``reason`` is a short counter key."""
+    """A received message does not satisfy the contract.
 
-    def __init__(self, reason: str, detail: str):
+    ``reason`` is a :class:`Reason` (a str: the counter key), ``detail`` names the field and value,
+    ``sender`` is the envelope's sender when the message got that far (else None).
+    """
+
+    def __init__(self, reason: Reason | str, detail: str, sender: str | None = None):
         super().__init__(f"{reason}: {detail}")
-        self.reason = reason
-
-
-# Field kinds: "int", "float", "str", "strs" (list of strings), "map", ("vec", n) for n finite floats.
-_ENVELOPE = {"v": "int", "type": "str", "sender": "str", "seq": "int", "sent_s": "float"}
-SCHEMAS: dict[str, dict[str, Any]] = {
-    "sensor": {"robot": "int", "step": "int", "t_s": "float", "state": ("vec", 5)},
-    "cmd": {"robot": "int", "step": "int", "t_s": "float", "mode": "str"},  # + tau or v_mps/omega_radps
-    "share": {
-        "robot": "int",
-        "step": "int",
-        "t_s": "float",
-        "z": ("vec", 2),
-        "vel": ("vec", 2),
-        "u": ("vec", 2),
-        "S": ("vec", 2),
-        "rho": ("vec", 2),
-        "hops": "int",
-    },
-    "clock": {"step": "int", "t_s": "float"},
-    "start": {"t0_wall_s": "float", "clock": "str", "roles": "strs"},
-    "stop": {"reason": "str"},
-    "diag": {"role": "str", "body": "map"},
-}
-_CMD_MODES = {"torque": {"tau": ("vec", 2)}, "velocity": {"v_mps": "float", "omega_radps": "float"}}
-
-
-def _check(kind: Any, value: Any, name: str) -> Any:
-    if kind == "int":
-        if isinstance(value, bool) or not isinstance(value, int):
-            raise WireError("bad_type", f"{name} = {value!r} is not an integer")
-        return value
-    if kind == "float":
-        if isinstance(value, bool) or not isinstance(value, (int, float)):
-            raise WireError("bad_type", f"{name} = {value!r} is not a number")
-        if not math.isfinite(value):
-            raise WireError("not_finite", f"{name} = {value!r}")
-        return float(value)
-    if kind == "str":
-        if not isinstance(value, str):
-            raise WireError("bad_type", f"{name} = {value!r} is not a string")
-        return value
-    if kind == "strs":
-        if not isinstance(value, list) or not all(isinstance(x, str) for x in value):
-            raise WireError("bad_type", f"{name} must be a list of strings")
-        return value
-    if kind == "map":
-        if not isinstance(value, dict):
-            raise WireError("bad_type", f"{name} is not a map")
-        return value
-    _, n = kind
-    if not isinstance(value, (list, tuple)) or len(value) != n:
-        raise WireError("bad_shape", f"{name} must be a list of {n} numbers, got {value!r}")
-    return [_check("float", x, f"{name}[{i}]") for i, x in enumerate(value)]
+        self.reason = Reason(reason)
+        self.detail = detail
+        self.sender = sender
 
 
 @dataclass
@@ -93,12 +70,20 @@ class Envelope:
     sender: str
     seq: int
     sent_s: float
+    version: int = SENT_VERSION
 
 
-def encode(msg_type: str, sender: str, seq: int, fields: dict[str, Any], sent_s: float | None = None) -> bytes:
+def encode(
+    msg_type: str,
+    sender: str,
+    seq: int,
+    fields: dict[str, Any],
+    sent_s: float | None = None,
+    version: int = SENT_VERSION,
+) -> bytes:
     """Pack one message. ``fields`` must already use plain Python numbers and lists."""
     body = {
-        "v": SCHEMA_VERSION,
+        "v": version,
         "type": msg_type,
         "sender": sender,
         "seq": seq,
@@ -108,41 +93,119 @@ def encode(msg_type: str, sender: str, seq: int, fields: dict[str, Any], sent_s:
     return msgpack.packb(body, use_bin_type=True)
 
 
-def decode(payload: bytes, expect: str | None = None) -> tuple[Envelope, dict[str, Any]]:
-    """Unpack and validate. Raises WireError (reason: garbage, bad_version, bad_type, ...)."""
+# ---------------------------------------------------------------- the reference decoder
+
+
+def _number(value: Any, name: str, lo: float | None, hi: float | None) -> float:
+    if isinstance(value, bool) or not isinstance(value, (int, float)):
+        raise WireError(Reason.BAD_TYPE, f"{name} = {value!r} is not a number")
+    x = float(value)
+    if not math.isfinite(x):
+        raise WireError(Reason.NOT_FINITE, f"{name} = {value!r}")
+    if lo is not None and not lo <= x <= hi:
+        raise WireError(Reason.OUT_OF_RANGE, f"{name} = {value!r} outside {lo:g}..{hi:g}")
+    return x
+
+
+def check_field(f: Field, value: Any, name: str | None = None) -> Any:
+    """``value`` as field ``f`` holds it (float for float, list of floats for vec), or WireError."""
+    name = name or f.name
+    kind = f.kind
+    if kind == "int":
+        if isinstance(value, bool) or not isinstance(value, int):
+            raise WireError(Reason.BAD_TYPE, f"{name} = {value!r} is not an integer")
+        if not f.lo <= value <= f.hi:
+            raise WireError(Reason.OUT_OF_RANGE, f"{name} = {value!r} outside {f.range_text}")
+        return value
+    if kind == "float":
+        return _number(value, name, f.lo, f.hi)
+    if kind == "str":
+        if not isinstance(value, str):
+            raise WireError(Reason.BAD_TYPE, f"{name} = {value!r} is not a string")
+        if f.choices and value not in f.choices:
+            raise WireError(Reason.BAD_TYPE, f"{name} = {value!r} (known: {', '.join(f.choices)})")
+        return value
+    if kind == "strs":
+        if not isinstance(value, list) or not all(isinstance(x, str) for x in value):
+            raise WireError(Reason.BAD_TYPE, f"{name} must be a list of strings")
+        return value
+    if kind == "map":
+        if not isinstance(value, dict):
+            raise WireError(Reason.BAD_TYPE, f"{name} is not a map")
+        return value
+    if not isinstance(value, (list, tuple)) or len(value) != f.size:
+        raise WireError(Reason.BAD_SHAPE, f"{name} must be a list of {f.size} numbers, got {value!r}")
+    return [_number(x, f"{name}[{i}]", lo, hi) for i, (x, (lo, hi)) in enumerate(zip(value, f.element_ranges()))]
+
+
+def _needed(f: Field, version: int, mode: str | None) -> bool | None:
+    """True: required; False: checked when present; None: not this message's (ignored)."""
+    if f.need == "yes":
+        return True
+    if f.need == "v2":
+        return version >= 2
+    if f.need == "no":
+        return False
+    return True if f.need == mode else None
+
+
+def decode_reference(payload: bytes, expect: str | None = None) -> tuple[Envelope, dict[str, Any]]:
+    """Unpack and validate with msgpack and Python checks. Raises WireError only, for any input."""
     try:
-        body = msgpack.unpackb(payload, raw=False, strict_map_key=True)
+        body = msgpack.unpackb(payload, raw=False, strict_map_key=False)
     except Exception as exc:  # msgpack raises several unrelated types on garbage
-        raise WireError("garbage", f"not msgpack: {exc}") from None
+        raise WireError(Reason.GARBAGE, f"not msgpack: {type(exc).__name__}: {exc}") from None
     if not isinstance(body, dict):
-        raise WireError("garbage", "not a msgpack map")
-    if body.get("v") != SCHEMA_VERSION:
-        raise WireError("bad_version", f"schema version {body.get('v')!r}, expected {SCHEMA_VERSION}")
-    for name, kind in _ENVELOPE.items():
-        if name not in body:
-            raise WireError("missing_field", f"envelope field {name!r}")
-        _check(kind, body[name], name)
-    msg_type = body["type"]
-    if msg_type not in SCHEMAS:
-        raise WireError("bad_type", f"unknown message type {msg_type!r}")
-    if expect is not None and msg_type != expect:
-        raise WireError("bad_type", f"message type {msg_type!r} on a {expect!r} key")
-    schema = dict(SCHEMAS[msg_type])
-    if msg_type == "cmd":
-        mode = body.get("mode")
-        if mode not in _CMD_MODES:
-            raise WireError("bad_type", f"cmd mode {mode!r} (known: {', '.join(_CMD_MODES)})")
-        schema.update(_CMD_MODES[mode])
-        schema["u"] = ("vec", 2) if "u" in body else None
-    fields: dict[str, Any] = {}
-    for name, kind in schema.items():
-        if kind is None:
-            continue
-        if name not in body:
-            raise WireError("missing_field", f"{msg_type} field {name!r}")
-        fields[name] = _check(kind, body[name], name)
-    env = Envelope(msg_type, body["sender"], body["seq"], float(body["sent_s"]))
-    return env, fields
+        raise WireError(Reason.GARBAGE, "not a msgpack map")
+    if not all(isinstance(k, str) for k in body):
+        raise WireError(Reason.GARBAGE, "a map key is not a string")
+    version = body.get("v")
+    if type(version) is not int or version not in KNOWN_VERSIONS:
+        known = " and ".join(str(v) for v in KNOWN_VERSIONS)
+        raise WireError(Reason.BAD_VERSION, f"schema version {version!r}; this receiver speaks {known}")
+    for f in ENVELOPE[1:]:
+        if f.name not in body:
+            raise WireError(Reason.MISSING_FIELD, f"envelope field {f.name!r}")
+        check_field(f, body[f.name])
+    msg_type, sender = body["type"], body["sender"]
+    try:
+        if expect is not None and msg_type != expect:
+            raise WireError(Reason.BAD_TYPE, f"message type {msg_type!r} on a {expect!r} key")
+        mode = body.get("mode") if msg_type == "cmd" else None
+        fields: dict[str, Any] = {}
+        for f in MESSAGES[msg_type]:
+            need = _needed(f, version, mode)
+            if need is None:
+                continue
+            if f.name not in body:
+                if need:
+                    raise WireError(Reason.MISSING_FIELD, f"{msg_type} field {f.name!r}")
+                continue
+            fields[f.name] = check_field(f, body[f.name])
+    except WireError as exc:
+        exc.sender = sender
+        raise
+    return Envelope(msg_type, sender, body["seq"], float(body["sent_s"]), version), fields
+
+
+try:  # msgspec's typed decoder for the hot types, when it is installed (a core dependency)
+    from . import wire_fast as _fast
+except ImportError:  # pragma: no cover - the pure-msgpack decoder alone is complete
+    _fast = None
+
+FAST = _fast is not None
+
+
+def decode(payload: bytes, expect: str | None = None) -> tuple[Envelope, dict[str, Any]]:
+    """Unpack and validate one message (of type ``expect`` if given). Raises WireError only.
+
+    Returns the envelope and the type's fields (floats as float, vectors as lists of floats).
+    """
+    if _fast is not None and expect in _fast.DECODERS:
+        got = _fast.decode(payload, expect)
+        if got is not None:
+            return got
+    return decode_reference(payload, expect)
 
 
 # ---------------------------------------------------------------- core messages <-> fields
