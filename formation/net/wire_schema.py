@@ -26,22 +26,36 @@ INT32 = 2**31
 class Reason(StrEnum):
     """Why a message was dropped: the key receivers count rejections under (per reason and sender)."""
 
-    # decoding (formation.net.wire.decode)
-    GARBAGE = "garbage"  # not msgpack, not a map, map keys that are not strings
-    BAD_VERSION = "bad_version"  # ``v`` missing or not a version this receiver speaks
-    BAD_TYPE = "bad_type"  # a field of the wrong type, an unknown ``type``/``mode``/``clock``, wrong key
-    BAD_SHAPE = "bad_shape"  # a vector of the wrong length
-    MISSING_FIELD = "missing_field"  # a required field is absent
-    NOT_FINITE = "not_finite"  # NaN or infinity in a float
-    OUT_OF_RANGE = "out_of_range"  # a number outside the physical range of its field
-    # plausibility (formation.net.wire_checks): the message is well formed but cannot be true
-    WRONG_SENDER = "wrong_sender"  # the sender is not the role that owns the key
-    WRONG_ROBOT = "wrong_robot"  # ``robot`` differs from the id in the key
-    BAD_STAMP = "bad_stamp"  # ``step`` and ``t_s`` disagree
-    FUTURE_STEP = "future_step"  # a step beyond what the schedule allows now
-    BAD_START = "bad_start"  # a start that misses a role of the scenario or a t0 far from now
-    # receiving process
-    HANDLER_ERROR = "handler_error"  # the receiver's own handler failed on a valid message
+    GARBAGE = "garbage"
+    BAD_VERSION = "bad_version"
+    BAD_TYPE = "bad_type"
+    BAD_SHAPE = "bad_shape"
+    MISSING_FIELD = "missing_field"
+    NOT_FINITE = "not_finite"
+    OUT_OF_RANGE = "out_of_range"
+    WRONG_SENDER = "wrong_sender"
+    WRONG_ROBOT = "wrong_robot"
+    BAD_STAMP = "bad_stamp"
+    FUTURE_STEP = "future_step"
+    BAD_START = "bad_start"
+    HANDLER_ERROR = "handler_error"
+
+
+REASON_MEANINGS: dict[Reason, str] = {
+    Reason.GARBAGE: "not msgpack, not a map, or a map key that is not a string",
+    Reason.BAD_VERSION: "`v` missing or not a version the receiver speaks",
+    Reason.BAD_TYPE: "a field of the wrong type, an unknown `type`, `mode` or `clock`, a type on another type's key",
+    Reason.BAD_SHAPE: "a vector of the wrong length",
+    Reason.MISSING_FIELD: "a required field is absent",
+    Reason.NOT_FINITE: "NaN or infinity in a number",
+    Reason.OUT_OF_RANGE: "a number outside the range of its field",
+    Reason.WRONG_SENDER: "the sender is not the role that owns the key",
+    Reason.WRONG_ROBOT: "`robot` differs from the id in the key",
+    Reason.BAD_STAMP: "`step` and `t_s` disagree",
+    Reason.FUTURE_STEP: "a step beyond what the schedule allows now",
+    Reason.BAD_START: "a start that misses a role of the scenario, or whose `t0_wall_s` is far from now",
+    Reason.HANDLER_ERROR: "the receiver's own handler failed on a valid message (a bug, counted, not raised)",
+}
 
 
 @dataclass(frozen=True)
@@ -98,9 +112,10 @@ def _num(x: float) -> str:
         return "-2^31"
     if x == 2**63 - 1:
         return "2^63-1"
-    if float(x).is_integer() and abs(x) < 1e5:
+    if float(x).is_integer() and abs(x) < 1e4:
         return str(int(x))
-    return f"{x:g}".replace("e+0", "e").replace("e+", "e")
+    mantissa, exponent = f"{x:e}".split("e")
+    return f"{mantissa.rstrip('0').rstrip('.')}e{int(exponent)}"
 
 
 POS_M = 1e6  # a team's world: 1000 km
@@ -269,12 +284,23 @@ def markdown_keys() -> str:
     return "\n".join(rows)
 
 
+def markdown_reasons() -> str:
+    rows = ["| reason | meaning |", "|---|---|"]
+    rows += [f"| `{r.value}` | {REASON_MEANINGS[r]} |" for r in Reason]
+    return "\n".join(rows)
+
+
+def markdown_tables() -> dict[str, str]:
+    """Every table of the page by its marker name: envelope, keys, each message type, reasons."""
+    tables = {"envelope": markdown_table(ENVELOPE), "keys": markdown_keys()}
+    tables.update({name: markdown_table(fields) for name, fields in MESSAGES.items()})
+    tables["reasons"] = markdown_reasons()
+    return tables
+
+
 def markdown() -> str:
-    """Every table of the page, in the page's order (envelope, keys, one per message type)."""
-    parts = ["### envelope", markdown_table(ENVELOPE), "### keys", markdown_keys()]
-    for name, fields in MESSAGES.items():
-        parts += [f"### {name}", markdown_table(fields)]
-    return "\n\n".join(parts) + "\n"
+    """The page's tables, each under the marker that places it in docs/wire-contract.md."""
+    return "\n\n".join(f"<!-- table: {name} -->\n{table}" for name, table in markdown_tables().items()) + "\n"
 
 
 if __name__ == "__main__":
