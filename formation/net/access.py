@@ -39,7 +39,7 @@ from typing import Any
 
 from ..scenario import Scenario
 from .bus import Keys
-from .certs import CA_CERT, USERS_FILE, _write_private, common_name, password_path, role_pair
+from .certs import CA_CERT, USERS_FILE, common_name, password_path, role_pair, write_private
 
 # Declarations and liveliness every role of the run may send and receive anywhere in the namespace:
 # the start barrier (liveliness subscribers with history) and the subscriptions need them.
@@ -267,5 +267,48 @@ def zenoh_config(cfg: dict[str, Any]):
 
 def write_config(path: Path, cfg: dict[str, Any]) -> Path:
     """Write ``cfg`` as a JSON5 file for ``--zenoh-config`` (mode 0600: it may hold a password)."""
-    _write_private(Path(path), (json.dumps(cfg, indent=2) + "\n").encode())
+    write_private(Path(path), (json.dumps(cfg, indent=2) + "\n").encode())
     return Path(path)
+
+
+def role_configs(
+    scenario: Scenario,
+    namespace: str,
+    tls_dir: Path | str,
+    endpoint: str,
+    topology: str = "peer",
+    hub: str = "plant",
+    hub_listen: str | None = None,
+    bridged: Iterable[int] = (),
+) -> dict[str, dict[str, Any]]:
+    """A ``--zenoh-config`` per role of a run (role -> config dict), for processes started by hand.
+
+    ``peer``: ``hub`` listens on ``hub_listen`` (default ``endpoint``), every other role connects to
+    ``endpoint`` and listens on ``tls/127.0.0.1:0``; every role carries the policy. ``router``: a
+    ``router`` session listens on ``hub_listen`` (default ``endpoint``) and carries the policy alone;
+    every role is a client of it (no address of theirs needs to be in a certificate). ``usrpwd``: the
+    router topology with username/password instead of certificates (``endpoint`` is ``tcp/``;
+    ``tls_dir`` holds the passwords and the users file of :func:`formation.net.certs.make_users`).
+    """
+    roles = scenario_roles(scenario, bridged)
+    policy = access_policy(scenario, namespace, roles)
+    listen = hub_listen or endpoint
+    if topology == "peer":
+        if hub not in roles:
+            raise AccessError(f"--hub {hub}: not a role of this run ({', '.join(roles)})")
+        return {
+            role: secure_config(
+                role, tls_dir, [listen] if role == hub else [], [] if role == hub else [endpoint], policy
+            )
+            for role in roles
+        }
+    if topology == "router":
+        out = {"router": secure_config("router", tls_dir, [listen], [], policy, mode="router")}
+        out.update({role: secure_config(role, tls_dir, [], [endpoint], None, mode="client") for role in roles})
+        return out
+    if topology == "usrpwd":
+        policy = access_policy(scenario, namespace, roles, identity="usernames")
+        out = {"router": usrpwd_config("router", tls_dir, [listen], [], policy, mode="router")}
+        out.update({role: usrpwd_config(role, tls_dir, [], [endpoint]) for role in roles})
+        return out
+    raise AccessError(f"topology {topology!r}: expected peer, router or usrpwd")

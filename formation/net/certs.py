@@ -31,8 +31,9 @@ CA_KEY = "ca.key"
 DEFAULT_DAYS = 365
 DEFAULT_HOSTS = ("localhost", "127.0.0.1")
 # Roles of the wire contract: plant (every robot), plant/<ids joined by -> (a bridge or a partial
-# emulator), leader, agent/<id>, monitor, launcher.
-ROLE_RE = re.compile(r"^(plant(/\d+(-\d+)*)?|leader|agent/\d+|monitor|launcher)$")
+# emulator), leader, agent/<id>, monitor, launcher; and router, the hub of the router topology
+# (it forwards, it never speaks).
+ROLE_RE = re.compile(r"^(plant(/\d+(-\d+)*)?|leader|agent/\d+|monitor|launcher|router)$")
 CN_RE = re.compile(r"^[A-Za-z0-9][A-Za-z0-9._-]{0,63}$")
 HOST_RE = re.compile(r"^[A-Za-z0-9*]([A-Za-z0-9.-]{0,252})$")
 
@@ -57,7 +58,7 @@ def common_name(role: str) -> str:
     """Certificate common name of a role: ``agent/3`` -> ``agent-3``, ``plant/1-2`` -> ``plant-1-2``."""
     if not ROLE_RE.match(role):
         raise CertError(
-            f"role {role!r}: expected plant, plant/<ids joined by ->, leader, agent/<id>, monitor or launcher"
+            f"role {role!r}: expected plant, plant/<ids joined by ->, leader, agent/<id>, monitor, launcher or router"
         )
     return role.replace("/", "-")
 
@@ -78,7 +79,7 @@ def role_pair(tls_dir: Path | str, role: str) -> RolePair:
     return RolePair(role, d / f"{cn}.pem", d / f"{cn}.key")
 
 
-def _write_private(path: Path, data: bytes) -> None:
+def write_private(path: Path, data: bytes) -> None:
     """Write ``data`` to ``path`` with mode 0600 from the first byte (no window where it is readable)."""
     tmp = path.with_name(path.name + ".tmp")
     fd = os.open(tmp, os.O_WRONLY | os.O_CREAT | os.O_TRUNC, 0o600)
@@ -192,8 +193,8 @@ class Authority:
         return cls(cert, key)
 
     def save(self, tls_dir: Path) -> None:
-        _write_private(tls_dir / CA_KEY, _key_pem(self.key))
-        _write_private(tls_dir / CA_CERT, _cert_pem(self.cert))
+        write_private(tls_dir / CA_KEY, _key_pem(self.key))
+        write_private(tls_dir / CA_CERT, _cert_pem(self.cert))
 
     def issue(self, cn: str, hosts: tuple[str, ...] = DEFAULT_HOSTS, days: int = DEFAULT_DAYS):
         """A new key and an X.509 v3 end-entity certificate with common name ``cn``.
@@ -251,8 +252,8 @@ class Authority:
         """Issue a certificate for ``cn`` and write ``<cn>.pem`` and ``<cn>.key`` (both 0600)."""
         cert, key = self.issue(cn, hosts, days)
         cert_path, key_path = tls_dir / f"{cn}.pem", tls_dir / f"{cn}.key"
-        _write_private(key_path, _key_pem(key))
-        _write_private(cert_path, _cert_pem(cert))
+        write_private(key_path, _key_pem(key))
+        write_private(cert_path, _cert_pem(cert))
         return cert_path, key_path
 
 
@@ -328,8 +329,8 @@ def make_users(out: Path | str, roles: list[str]) -> Path:
                     users[user] = pwd
         for role, cn in zip(roles, cns):
             users[cn] = secrets.token_urlsafe(24)
-            _write_private(password_path(d, role), (users[cn] + "\n").encode())
-        _write_private(d / USERS_FILE, "".join(f"{u}:{p}\n" for u, p in users.items()).encode())
+            write_private(password_path(d, role), (users[cn] + "\n").encode())
+        write_private(d / USERS_FILE, "".join(f"{u}:{p}\n" for u, p in users.items()).encode())
     except OSError as exc:
         raise CertError(f"{d}: cannot write the users file: {exc.strerror}") from exc
     return d / USERS_FILE

@@ -21,6 +21,7 @@ from formation.net.access import (  # noqa: E402
     AccessError,
     access_policy,
     as_tls,
+    role_configs,
     role_puts,
     scenario_roles,
     secure_config,
@@ -37,7 +38,7 @@ pytestmark = pytest.mark.network
 @pytest.fixture(scope="module")
 def tls_dir(tmp_path_factory, paper):
     d = tmp_path_factory.mktemp("tls") / "certs"
-    make_certs(d, scenario_roles(paper) + ["plant/3-4"])
+    make_certs(d, scenario_roles(paper) + ["plant/3-4", "router"])
     make_users(d, scenario_roles(paper))
     return d
 
@@ -208,6 +209,38 @@ def test_a_peer_without_a_valid_certificate_cannot_connect(tls_dir, paper, ns, t
             session.put(k.cmd(3), f"intruder: {name}".encode())
         agent3.put(k.cmd(3), b"agent-3 commands robot 3")
         assert got.wait({b"agent-3 commands robot 3"}) == {b"agent-3 commands robot 3"}
+
+
+def test_the_router_topology_enforces_the_policy_alone(tls_dir, paper, ns):
+    """Hand-started processes (formation certs --configs router): clients of one mTLS router."""
+    k = Keys(ns)
+    port = free_port()
+    cfgs = role_configs(paper, ns, tls_dir, f"tls/127.0.0.1:{port}", topology="router")
+    assert "access_control" in cfgs["router"] and all(
+        "access_control" not in c for r, c in cfgs.items() if r != "router"
+    )
+    peer = role_configs(paper, ns, tls_dir, f"tls/127.0.0.1:{port}", topology="peer", hub="plant")
+    assert (
+        peer["plant"]["listen"]["endpoints"] == [f"tls/127.0.0.1:{port}"] and not peer["plant"]["connect"]["endpoints"]
+    )
+    assert peer["agent/3"]["connect"]["endpoints"] == [f"tls/127.0.0.1:{port}"]
+    with ExitStack() as stack:
+        stack.enter_context(zenoh.open(zenoh_config(cfgs["router"])))
+        s = {
+            r: stack.enter_context(zenoh.open(zenoh_config(cfgs[r])))
+            for r in ("plant", "agent/2", "agent/3", "launcher")
+        }
+        got = Received()
+        for key in (f"{k.root}/robot/*/cmd", k.start):
+            stack.enter_context(s["plant"].declare_subscriber(key, got))
+        time.sleep(0.5)
+        s["agent/2"].put(k.cmd(3), b"agent-2 commands robot 3")
+        s["agent/2"].put(k.cmd(2), b"agent-2 commands robot 2")
+        s["agent/3"].put(k.cmd(3), b"agent-3 commands robot 3")
+        s["agent/3"].put(k.start, b"agent-3 starts the run")
+        s["launcher"].put(k.start, b"launcher starts the run")
+        want = {b"agent-2 commands robot 2", b"agent-3 commands robot 3", b"launcher starts the run"}
+        assert got.wait(want) == want
 
 
 def test_username_password_through_a_router_enforces_the_same_policy(tls_dir, paper, ns):

@@ -46,18 +46,47 @@ def _cmd_certs(args: argparse.Namespace) -> int:
     from formation.net.certs import CertError, make_certs, make_users
 
     try:
+        if args.configs and not (args.scenario and args.namespace and args.endpoint):
+            raise ValueError(f"--configs {args.configs} needs --scenario, --namespace and --endpoint")
         roles = _roles(args)
-        pairs = make_certs(args.out, roles, tuple(args.host), args.days, args.overwrite, args.reuse_ca)
-        users = make_users(args.out, roles) if args.usrpwd else None
+        if args.configs in ("router", "usrpwd") and "router" not in roles:
+            roles.append("router")  # the hub's own certificate (and password)
+        # username/password is for where certificates are impossible: none are made for it
+        pairs = (
+            []
+            if args.configs == "usrpwd"
+            else make_certs(args.out, roles, tuple(args.host), args.days, args.overwrite, args.reuse_ca)
+        )
+        users = make_users(args.out, roles) if args.usrpwd or args.configs == "usrpwd" else None
+        configs = _write_configs(args) if args.configs else []
     except (CertError, AccessError, ValueError) as exc:
         print(f"formation certs: {exc}", file=sys.stderr)
         return 2
-    print(f"certificates in {args.out} (CA: ca.pem; keep ca.key off the robots):")
+    if pairs:
+        print(f"certificates in {args.out} (CA: ca.pem; keep ca.key off the robots):")
     for p in pairs:
         print(f"  {p.role:12s} {p.cert.name} {p.key.name}")
     if users is not None:
         print(f"passwords: <role>.pwd; the hub's users file: {users.name}")
+    if configs:
+        print(f"Zenoh configurations ({args.configs} topology, namespace {args.namespace}) for --zenoh-config:")
+        for role, path in configs:
+            print(f"  {role:12s} {path}")
     return 0
+
+
+def _write_configs(args: argparse.Namespace) -> list[tuple[str, Path]]:
+    """DIR/zenoh/<cn>.json5 for every role of the scenario (and the router in that topology)."""
+    from formation import scenario
+    from formation.net.access import role_configs, write_config
+    from formation.net.certs import common_name
+
+    s = scenario.load(args.scenario)
+    cfgs = role_configs(
+        s, args.namespace, args.out, args.endpoint, args.configs, args.hub, args.hub_listen, _parse_bridge(args.bridge)
+    )
+    (args.out / "zenoh").mkdir(mode=0o700, exist_ok=True)
+    return [(role, write_config(args.out / "zenoh" / f"{common_name(role)}.json5", c)) for role, c in cfgs.items()]
 
 
 def register(sub: argparse._SubParsersAction) -> dict[str, Callable[[argparse.Namespace], int]]:
@@ -87,5 +116,21 @@ def register(sub: argparse._SubParsersAction) -> dict[str, Callable[[argparse.Na
     p.add_argument("--reuse-ca", action="store_true", help="sign the new certificates with the existing CA")
     p.add_argument(
         "--usrpwd", action="store_true", help="also a password per role (<role>.pwd) and the hub's users.txt"
+    )
+    g = p.add_argument_group("Zenoh configurations for processes started by hand (--zenoh-config FILE)")
+    g.add_argument(
+        "--configs",
+        choices=["peer", "router", "usrpwd"],
+        default=None,
+        help="also write DIR/zenoh/<role>.json5: peer (mTLS, every process carries the policy), router (mTLS, "
+        "the router carries it) or usrpwd (a router, username/password instead of certificates, tcp/ endpoint)",
+    )
+    g.add_argument("--namespace", default=None, help="the run's namespace (the policy names its keys)")
+    g.add_argument(
+        "--endpoint", default=None, metavar="tls/HOST:PORT", help="where every process connects (usrpwd: tcp/HOST:PORT)"
+    )
+    g.add_argument("--hub", default="plant", metavar="ROLE", help="peer topology: the role listening on it (plant)")
+    g.add_argument(
+        "--hub-listen", default=None, metavar="ENDPOINT", help="what the hub listens on (default: --endpoint)"
     )
     return {"certs": _cmd_certs}
