@@ -1,12 +1,15 @@
 """What a run produced, and the files it is written to (``metrics.json``, ``timeseries.npz``).
 
-Both the in-process simulation and the networked monitor fill a :class:`RunRecord`, so their
-outputs have one schema.
+The in-process simulation, the networked monitor and the launcher (from the plant's ground truth)
+fill a :class:`RunRecord` the same way, so their outputs have one schema:
+:meth:`RunRecord.add_ground_truth` per sensor instant (the formation errors are computed here) and
+:meth:`RunRecord.add_control` per control tick.
 """
 
 from __future__ import annotations
 
 import json
+from collections.abc import Sequence
 from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any
@@ -14,7 +17,9 @@ from typing import Any
 import numpy as np
 
 from . import metrics
+from .formation_error import FormationGeometry
 from .scenario import Scenario
+from .team import ControlStep
 
 # E(t) has settled once it stays within this fraction of its initial value.
 SETTLING_FRACTION = 0.05
@@ -44,23 +49,43 @@ class RunRecord:
     rho: list = field(default_factory=list)  # (followers, 2) adaptive gains
     extra: dict[str, Any] = field(default_factory=dict)  # more figures for metrics.json
 
+    geometry: FormationGeometry | None = field(default=None, repr=False, compare=False)
+
     @classmethod
     def empty(cls, scenario: Scenario) -> RunRecord:
-        return cls(scenario)
+        return cls(scenario, geometry=FormationGeometry(scenario))
 
-    def add_ground_truth(self, t: float, states: np.ndarray, errors: np.ndarray) -> None:
+    @classmethod
+    def from_ground_truth(cls, scenario: Scenario, t: Sequence[float], states: Sequence[np.ndarray]) -> RunRecord:
+        """A finished record of the true states alone (no control rows): ``states`` in scenario order."""
+        record = cls.empty(scenario)
+        for t_s, st in zip(t, states):
+            record.add_ground_truth(float(t_s), st)
+        return record.finish()
+
+    def add_ground_truth(self, t: float, states: np.ndarray) -> np.ndarray:
+        """One sensor instant ``t`` (s): every robot's true state (scenario order); returns the errors e_i, m."""
+        if self.geometry is None:
+            self.geometry = FormationGeometry(self.scenario)
+        states = np.array(states, copy=True)
+        errors = self.geometry.errors(states[:, :2])
         self.t.append(t)
-        self.states.append(np.array(states, copy=True))
-        self.errors.append(np.array(errors, copy=True))
+        self.states.append(states)
+        self.errors.append(errors)
+        return errors
 
-    def add_control(self, t: float, torques: np.ndarray, steps: list) -> None:
-        """One control tick: applied torques of every robot and each follower's FollowerStep."""
+    def add_control(self, t: float, torques: np.ndarray, u: np.ndarray, S: np.ndarray, rho: np.ndarray) -> None:
+        """One control tick ``t`` (s): applied torques of every robot (N m), and per follower (scenario
+        order) the commanded head acceleration u (m/s^2), the sliding variable S and the gains rho."""
         self.t_control.append(t)
         self.torques.append(np.array(torques))
-        zero = np.zeros(2)
-        self.u.append(np.array([s.u for s in steps]))
-        self.S.append(np.array([s.law.S if s.law is not None else zero for s in steps]))
-        self.rho.append(np.array([s.law.rho if s.law is not None else zero for s in steps]))
+        self.u.append(np.array(u))
+        self.S.append(np.array(S))
+        self.rho.append(np.array(rho))
+
+    def add_control_steps(self, t: float, torques: np.ndarray, steps: Sequence[ControlStep]) -> None:
+        """:meth:`add_control` from the followers' :class:`ControlStep` of the tick (scenario order)."""
+        self.add_control(t, torques, [s.u for s in steps], [s.S for s in steps], [s.rho for s in steps])
 
     def finish(self) -> RunRecord:
         """Turn the lists into arrays (call once, when the run is over)."""

@@ -15,48 +15,51 @@ zeroes a robot's torques when no fresh command came for ``command_timeout_ms``.
 
 from __future__ import annotations
 
-import argparse
 import logging
 import time
 from collections import deque
+from collections.abc import Iterator
 from pathlib import Path
 from typing import Any
 
 import numpy as np
 
+from formation.errors import BadInput, LockstepTimeout, PlantDiverged
+from formation.messages import WheelCommand
 from formation.net import wire
-from formation.net.shell import LockstepTimeout, ProcessShell, role_file, setup_logging
+from formation.net.inbox import Arrival
+from formation.net.shell import Kind, ProcessShell, role_file, setup_logging
+from formation.options import PlantOptions
 from formation.schedule import Schedule
+from formation.stats import percentile
 from formation.team import PlantCore
 
 log = logging.getLogger("formation.plant")
 
 DIAG_PERIOD_S = 1.0
-
-
-class PlantDiverged(RuntimeError):
-    """A robot's state became non-finite: nothing sensible can be published any more."""
-
-
-def _percentile(values, q: float) -> float | None:
-    return float(np.percentile(np.fromiter(values, float), q)) if len(values) else None
+PUBLISHED_KEPT = 4096  # sensor steps whose publication instant is kept for loop-latency matching
 
 
 class PlantProcess:
+    """The emulator: a :class:`PlantCore` fed commands from the bus, publishing its robots' samples."""
+
     def __init__(self, shell: ProcessShell, robots: tuple[int, ...] | None, ground_truth: Path | None):
         self.shell = shell
         s = shell.scenario
         self.core = PlantCore(s, robots)
+        if shell.clock == "lockstep" and set(self.core.robots) != set(s.robot_ids):
+            raise BadInput("lockstep needs one plant emulating every robot (it owns the clock); drop --robots")
         self.core.on_apply = self._on_apply
         self.robots = self.core.robots
         self.sched = Schedule.of(s)
+        self.lockstep_timeout_s = shell.options.lockstep_timeout_s
         self.ground_truth_path = ground_truth
         bus = shell.bus
         self.send_sensor = {r: bus.publisher(bus.keys.sensor(r)) for r in self.robots}
         self.send_clock = bus.publisher(bus.keys.clock)
         self.send_diag = bus.publisher(bus.keys.diag(shell.role), realtime=False)
         for r in self.robots:
-            bus.subscribe(bus.keys.cmd(r), "cmd", shell.inbox.handler(f"cmd:{r}"))
+            bus.subscribe(bus.keys.cmd(r), "cmd", shell.inbox.handler(Kind.CMD, r))
         self.gt_t: list[float] = []
         self.gt_states: list[np.ndarray] = []
         self.published_wall: dict[int, float] = {}  # sensor step -> wall time it went out
@@ -78,8 +81,8 @@ class PlantProcess:
             )
         now = time.time()
         self.published_wall[self.core.step] = now
-        if len(self.published_wall) > 4096:  # keep only recent steps for latency matching
-            for old in sorted(self.published_wall)[:2048]:
+        if len(self.published_wall) > PUBLISHED_KEPT:  # keep only recent steps for latency matching
+            for old in sorted(self.published_wall)[: PUBLISHED_KEPT // 2]:
                 del self.published_wall[old]
         for r in self.robots:
             self.send_sensor[r]("sensor", wire.sensor_fields(self.core.sample(r)))
@@ -88,9 +91,9 @@ class PlantProcess:
             self.gt_t.append(self.core.t_s)
             self.gt_states.append(self.core.states.copy())
 
-    def _receive(self, kind: str, fields: dict[str, Any]) -> int | None:
-        """Hand a command message to the core; returns its robot (None when it was for another robot)."""
-        robot = int(kind.split(":")[1])
+    def _receive(self, arrival: Arrival) -> int | None:
+        """Hand a command to the core; returns its robot (None when it was dropped as bad)."""
+        robot, fields = arrival.sender, arrival.fields
         if fields["robot"] != robot:
             self.commands_wrong_robot += 1
             return None
@@ -101,7 +104,7 @@ class PlantProcess:
         self.core.receive_command(wire.command_from(fields))
         return robot
 
-    def _on_apply(self, robot: int, cmd: Any) -> None:
+    def _on_apply(self, robot: int, cmd: WheelCommand) -> None:
         # loop latency: the sample a command answers went out -> the command takes effect here (wall)
         sent = self.published_wall.get(cmd.step)
         if sent is not None and self.shell.clock == "wall":
@@ -123,11 +126,11 @@ class PlantProcess:
             "samples_published": self.samples_published,
             "achieved_sensor_hz": (self.samples_published / elapsed_wall) if elapsed_wall else None,
             "overruns": self.overruns,
-            "lateness_ms_p50": _percentile(lat, 50),
-            "lateness_ms_p99": _percentile(lat, 99),
+            "lateness_ms_p50": percentile(lat, 50),
+            "lateness_ms_p99": percentile(lat, 99),
             "lateness_ms_max": max(lat) if lat else None,
-            "loop_latency_ms_p50": _percentile(loop, 50),
-            "loop_latency_ms_p99": _percentile(loop, 99),
+            "loop_latency_ms_p50": percentile(loop, 50),
+            "loop_latency_ms_p99": percentile(loop, 99),
             "loop_latency_ms_max": max(loop) if loop else None,
             "commands_wrong_robot": self.commands_wrong_robot,
             "rejected": dict(self.shell.bus.rejected),
@@ -136,26 +139,28 @@ class PlantProcess:
 
     # ------------------------------------------------------------ lockstep
     def run_lockstep(self) -> None:
-        if set(self.robots) != set(self.shell.scenario.robot_ids):
-            raise SystemExit("lockstep needs one plant emulating every robot (it owns the clock); drop --robots")
+        """The plant owns the clock: at each instant of the schedule publish the samples, then (at a
+        tick) the clock, and wait for every robot's command of the tick."""
         sched, core = self.sched, self.core
-        next_sensor = next_control = 0
-        while core.step < sched.total_steps and not self.shell.stopping:
-            if core.step == next_sensor:
+        for instant in sched.instants():
+            core.advance(instant.step - core.step)
+            self._log_events()
+            if self.shell.stopping:
+                return
+            if instant.sensor:
                 self._publish_samples()
-                next_sensor += sched.sensor_steps
-            if core.step == next_control:
-                if self.sched.control_steps % self.sched.sensor_steps:  # else the samples are the clock
+            if instant.control:
+                if not sched.samples_are_clock:
                     self.send_clock("clock", {"step": core.step, "t_s": core.t_s})
                 self._wait_commands(core.step)
-                next_control += sched.control_steps
-            core.advance(min(next_sensor, next_control, sched.total_steps) - core.step)
-            self._log_events()
+        core.advance(sched.total_steps - core.step)
+        self._log_events()
 
     def _wait_commands(self, step: int) -> None:
         """Block until every robot's command made at ``step`` arrived, and give them to the core
         (which applies them, or delays or drops them if the actuation channel has faults)."""
-        deadline = time.monotonic() + self.shell.args.lockstep_timeout
+        timeout = self.lockstep_timeout_s
+        deadline = time.monotonic() + timeout
         missing = set(self.robots)
         while missing:
             if self.shell.stopping:
@@ -164,45 +169,48 @@ class PlantProcess:
             if left <= 0:
                 raise LockstepTimeout(
                     f"plant: no command for step {step} (t = {self.core.t_s:.3f} s) from robot(s) "
-                    f"{', '.join(str(r) for r in sorted(missing))} after {self.shell.args.lockstep_timeout:g} s"
+                    f"{', '.join(str(r) for r in sorted(missing))} after {timeout:g} s"
                 )
-            for kind, _env, fields, _arrival in self.shell.inbox.drain(min(left, 0.5), want=len(missing)):
-                robot = self._receive(kind, fields)
-                if robot is not None and fields["step"] == step:
+            for arrival in self.shell.inbox.drain(min(left, 0.5), want=len(missing)):
+                robot = self._receive(arrival)
+                if robot is not None and arrival.fields["step"] == step:
                     missing.discard(robot)
 
     # ------------------------------------------------------------ wall clock
     def run_wall(self, t0: float) -> None:
+        """Simulated time locked to the wall clock (t = wall - t0), samples at the schedule's instants."""
         sched, core = self.sched, self.core
         hz = sched.physics_hz
-        period_s = sched.sensor_steps / hz
+        period_s = sched.sensor_period_s
         wait = t0 - time.time()
         if wait > 0:
             time.sleep(wait)
-        next_sensor = 0
+        after_end = sched.total_steps + 1  # no sample is due any more
+        samples: Iterator[int] = sched.sensor_instants()
+        next(samples)  # step 0: published below, at t0
         next_diag = time.time() + DIAG_PERIOD_S
 
         def advance_to(target: int) -> None:
             nonlocal next_sensor
             while core.step < target:
                 core.advance(min(next_sensor, target) - core.step)
-                if core.step == next_sensor and core.step < sched.total_steps:
+                if core.step == next_sensor:
                     self._publish_samples()
                     late = time.time() - (t0 + core.step / hz)
                     self.lateness_ms.append(late * 1000.0)
                     if late > period_s:
                         self.overruns += 1
-                    next_sensor += sched.sensor_steps
+                    next_sensor = next(samples, after_end)
 
         self._publish_samples()  # step 0 goes out at t0
         self.lateness_ms.append((time.time() - t0) * 1000.0)
-        next_sensor = sched.sensor_steps
+        next_sensor = next(samples, after_end)
         while core.step < sched.total_steps and not self.shell.stopping:
             items = self.shell.inbox.drain(t0 + next_sensor / hz - time.time())
-            for kind, _env, fields, arrival in sorted(items, key=lambda it: it[3]):
+            for arrival in sorted(items, key=lambda a: a.time_s):
                 # integrate up to the instant the command arrived, then let it take effect
-                advance_to(min(int((arrival - t0) * hz), sched.total_steps))
-                self._receive(kind, fields)
+                advance_to(min(int((arrival.time_s - t0) * hz), sched.total_steps))
+                self._receive(arrival)
             now = time.time()
             advance_to(min(int((now - t0) * hz), sched.total_steps))
             self._log_events()
@@ -223,38 +231,23 @@ class PlantProcess:
         self.shell.write_json(f"diag/{role_file(self.shell.role)}.json", self.diagnostics(elapsed_wall))
 
 
-def add_arguments(p: argparse.ArgumentParser) -> None:
-    p.add_argument("--robots", default=None, metavar="IDS", help="comma-separated robot ids to emulate (default: all)")
-    p.add_argument(
-        "--ground-truth",
-        type=Path,
-        default=None,
-        metavar="FILE",
-        help="record the true states at the sensor rate into this .npz file",
-    )
-
-
-def main(args: argparse.Namespace) -> int:
+def main(options: PlantOptions) -> int:
+    """Run the emulator until the end of the run; returns the exit code."""
     setup_logging("plant")
-    robots = tuple(int(x) for x in args.robots.split(",")) if args.robots else None
-    # one plant emulating every robot is "plant"; one of several (--robots) is "plant/<ids>"
-    role = "plant" if robots is None else "plant/" + "-".join(str(r) for r in robots)
-    shell = ProcessShell(role, args)
-    plant = None
-    start_wall = None
-    try:
-        plant = PlantProcess(shell, robots, args.ground_truth)
-        start = shell.wait_start()
-        if start is None:
+    role = options.role
+    with ProcessShell(role, options.process) as shell:
+        plant = PlantProcess(shell, options.robots, options.ground_truth)
+        start_wall = None
+        try:
+            start = shell.wait_start()
+            if start is None:
+                return 0
+            start_wall = start.t0_wall_s if shell.clock == "wall" else time.time()
+            if shell.clock == "lockstep":
+                plant.run_lockstep()
+            else:
+                plant.run_wall(start.t0_wall_s)
+            log.info("plant done at t = %.3f s (%s)", plant.core.t_s, shell.stop_reason or "end of run")
             return 0
-        start_wall = start.t0_wall_s if shell.clock == "wall" else time.time()
-        if shell.clock == "lockstep":
-            plant.run_lockstep()
-        else:
-            plant.run_wall(start.t0_wall_s)
-        log.info("plant done at t = %.3f s (%s)", plant.core.t_s, shell.stop_reason or "end of run")
-        return 0
-    finally:
-        if plant is not None:
+        finally:
             plant.save(time.time() - start_wall if start_wall else None)
-        shell.close()

@@ -88,7 +88,8 @@ class Bus:
 
     Subscription handlers run on Zenoh's threads; they receive ``(envelope, fields)`` of messages
     that passed validation. Rejected messages are counted per reason (``rejected``) and logged
-    (at most once a second per reason), never raised.
+    (at most once a second per reason), never raised. A context manager: ``with Bus(...) as bus:``
+    closes the session on every exit.
     """
 
     def __init__(self, role: str, namespace: str, config: zenoh.Config):
@@ -150,8 +151,9 @@ class Bus:
                 return
             try:
                 handler(env, fields)
-            except Exception as exc:  # a handler bug must not kill Zenoh's thread silently
-                self.reject("handler_error", f"{sample.key_expr}: {type(exc).__name__}: {exc}")
+            except Exception as exc:  # a handler bug must not kill Zenoh's thread: counted, logged
+                log.debug("%s: handler of %s raised", self.role, key, exc_info=True)
+                self.reject("handler_error", f"{key}: {type(exc).__name__}: {exc}")
 
         self._subscribers.append(self.session.declare_subscriber(key, on_sample))
 
@@ -180,16 +182,24 @@ class Bus:
             self.session.liveliness().declare_subscriber(self.keys.alive_all, on_sample, history=True)
         )
 
+    def __enter__(self) -> Bus:
+        return self
+
+    def __exit__(self, *exc: object) -> None:
+        self.close()
+
     def close(self) -> None:
-        """Undeclare and close the session (required: an open session hangs the exit)."""
+        """Undeclare and close the session (required: an open session hangs the exit). Idempotent."""
         if self._closed:
             return
         self._closed = True
-        try:
-            if self._token is not None:
-                self._token.undeclare()
-            for s in self._subscribers:
-                s.undeclare()
-        except Exception:  # closing must always reach session.close()
-            pass
+        for what, decl in ([("token", self._token)] if self._token is not None else []) + [
+            ("subscriber", s) for s in self._subscribers
+        ]:
+            try:
+                decl.undeclare()
+            except zenoh.ZError as exc:  # closing must always reach session.close(); the session ends it anyway
+                log.debug("%s: undeclaring a %s failed: %s", self.role, what, exc)
+        self._subscribers.clear()
+        self._token = None
         self.session.close()

@@ -17,61 +17,60 @@ from __future__ import annotations
 import logging
 import time
 from collections import deque
-from collections.abc import Callable
-from dataclasses import dataclass, field
-from typing import Any
+from collections.abc import Iterable
+from typing import Any, Protocol
 
-import numpy as np
-
-from formation.messages import SensorSample, SharedState, WheelCommand
+from formation.errors import LockstepTimeout
+from formation.messages import SensorSample, SharedState
 from formation.net import wire
-from formation.net.shell import LockstepTimeout, ProcessShell
+from formation.net.inbox import Arrival, Kind
+from formation.net.shell import ProcessShell
 from formation.schedule import Schedule
+from formation.stats import percentile
+from formation.team import ControlStep
 
 log = logging.getLogger("formation.control")
 
 DIAG_PERIOD_S = 1.0
-_HISTORY = 16  # shares kept per sender: lockstep picks an older one when a neighbour runs ahead
 
 
-@dataclass
-class StepResult:
-    command: WheelCommand
-    share: SharedState
-    u: np.ndarray  # head acceleration commanded, m/s^2
-    rho: np.ndarray
-    ages_s: dict[int, float] = field(default_factory=dict)
+class ControlCore(Protocol):
+    """What the loop runs: a :class:`~formation.team.FollowerCore` or a :class:`~formation.team.LeaderCore`."""
 
+    robot: int
+    hears: tuple[int, ...]
 
-Compute = Callable[[int], StepResult]  # physics step of the control instant -> result
+    def receive_sensor(self, sample: SensorSample) -> None: ...
+
+    def receive_share(self, share: SharedState) -> None: ...
+
+    def step(self, step: int) -> ControlStep: ...
+
+    def diagnostics(self) -> dict[str, Any]: ...
 
 
 class ControlLoop:
-    """Feeds robot ``robot``'s core (which hears from ``hears``) from the bus and runs it per tick.
+    """Feeds ``core`` (robot ``core.robot``, hearing from ``core.hears``) from the bus and steps it per tick."""
 
-    ``core`` has ``receive_sensor(sample)`` and ``receive_share(share)``; ``compute(step)`` runs one
-    control step on it and returns a :class:`StepResult`.
-    """
-
-    def __init__(self, shell: ProcessShell, robot: int, hears: tuple[int, ...], core: Any, compute: Compute):
+    def __init__(self, shell: ProcessShell, core: ControlCore):
         self.shell = shell
-        self.robot = robot
-        self.hears = hears
+        self.robot = robot = core.robot
+        self.hears = hears = tuple(core.hears)
         self.core = core
-        self.compute = compute
         self.sched = Schedule.of(shell.scenario)
+        self.lockstep_timeout_s = shell.options.lockstep_timeout_s
         bus = shell.bus
         self.send_cmd = bus.publisher(bus.keys.cmd(robot))
         self.send_share = bus.publisher(bus.keys.share(robot))
         self.send_diag = bus.publisher(bus.keys.diag(shell.role), realtime=False)
-        bus.subscribe(bus.keys.sensor(robot), "sensor", shell.inbox.handler("sensor"))
+        bus.subscribe(bus.keys.sensor(robot), "sensor", shell.inbox.handler(Kind.SENSOR, robot))
         for j in hears:
-            bus.subscribe(bus.keys.share(j), "share", shell.inbox.handler(f"share:{j}"))
+            bus.subscribe(bus.keys.share(j), "share", shell.inbox.handler(Kind.SHARE, j))
         # Lockstep: when a sensor sample is taken at every control instant, that sample tells the
         # tick has come; otherwise the plant's clock message does.
-        self.sample_is_clock = self.sched.control_steps % self.sched.sensor_steps == 0
+        self.sample_is_clock = self.sched.samples_are_clock
         if shell.clock == "lockstep" and not self.sample_is_clock:
-            bus.subscribe(bus.keys.clock, "clock", shell.inbox.handler("clock"))
+            bus.subscribe(bus.keys.clock, "clock", shell.inbox.handler(Kind.CLOCK))
         # lockstep: raw messages wait here until the tick that may receive them
         self.raw_samples: dict[int, SensorSample] = {}
         self.raw_shares: dict[int, dict[int, SharedState]] = {j: {} for j in hears}
@@ -88,48 +87,46 @@ class ControlLoop:
         self.current_step = 0  # lockstep: the tick being waited for
 
     # ------------------------------------------------------------ inputs
-    def _plausible(self, kind: str, fields: dict[str, Any]) -> bool:
+    def _plausible(self, arrival: Arrival) -> bool:
         """A step outside the run, or further ahead than any sender can be, is a bad message (counted)."""
-        step = fields["step"]
+        step = arrival.fields["step"]
         if self.t0 is not None:  # wall clock: nobody is more than half a second ahead of the clock
             limit = (time.time() - self.t0 + 0.5) * self.sched.physics_hz
         else:  # lockstep: the plant and the neighbours are at most a share period ahead of this loop
             limit = self.current_step + 2 * self.sched.control_steps * self.sched.share_every
         if 0 <= step <= min(limit, self.sched.total_steps):
             return True
-        self.shell.bus.reject("implausible_step", f"{kind} from robot {fields.get('robot')} with step {step}")
+        self.shell.bus.reject(
+            "implausible_step", f"{arrival.kind.value} from robot {arrival.fields.get('robot')} with step {step}"
+        )
         return False
 
-    def _take(self, items, feed: bool) -> None:
-        """Sort received items; with ``feed`` (wall clock) hand them to the core at once."""
-        for kind, _env, fields, _arrival in items:
-            if not self._plausible(kind, fields):
+    def _take(self, arrivals: Iterable[Arrival], feed: bool) -> None:
+        """Sort received messages; with ``feed`` (wall clock) hand them to the core at once."""
+        for a in arrivals:
+            if not self._plausible(a):
                 continue
-            if kind == "clock":
-                self.clock_steps.append(fields["step"])
+            if a.kind is Kind.CLOCK:
+                self.clock_steps.append(a.fields["step"])
                 continue
-            if kind == "sensor":
-                if fields["robot"] != self.robot:
-                    self.wrong_sender += 1
-                    continue
-                sample = wire.sensor_from(fields)
+            if a.fields["robot"] != a.sender:  # the message names another robot than its key
+                self.wrong_sender += 1
+                continue
+            if a.kind is Kind.SENSOR:
+                sample = wire.sensor_from(a.fields)
                 self.newest_sample_step = max(self.newest_sample_step, sample.step)
-                if sample.step % self.sched.control_steps == 0:
+                if self.sched.is_tick(sample.step):
                     self.newest_tick_sample = max(self.newest_tick_sample, sample.step)
                 if feed:
                     self.core.receive_sensor(sample)
                 else:
                     self.raw_samples[sample.step] = sample
-                continue
-            j = int(kind.split(":")[1])
-            if fields["robot"] != j:
-                self.wrong_sender += 1
-                continue
-            share = wire.share_from(fields)
-            if feed:
-                self.core.receive_share(share)
-            else:
-                self.raw_shares[j][share.step] = share
+            elif a.kind is Kind.SHARE:
+                share = wire.share_from(a.fields)
+                if feed:
+                    self.core.receive_share(share)
+                else:
+                    self.raw_shares[a.sender][share.step] = share
 
     def _feed_until(self, step: int) -> None:
         """Lockstep: give the core every sample taken at or before ``step`` and every share made before it,
@@ -143,7 +140,7 @@ class ControlLoop:
 
     def _run_step(self, k: int, step: int) -> None:
         t0 = time.perf_counter()
-        res = self.compute(step)
+        res = self.core.step(step)
         self.compute_s.append(time.perf_counter() - t0)
         self.send_cmd("cmd", wire.command_fields(res.command, res.u))
         if self.sched.shares_at(k):
@@ -155,9 +152,8 @@ class ControlLoop:
     # ------------------------------------------------------------ lockstep
     def run_lockstep(self) -> None:
         sched = self.sched
-        timeout = self.shell.args.lockstep_timeout
-        for k in range(sched.ticks):
-            step = sched.tick_step(k)
+        timeout = self.lockstep_timeout_s
+        for k, step in sched.control_ticks():
             self.current_step = step
             want_sample = sched.latest_sensor_step(step)
             want_share = sched.expected_share_step(k)
@@ -181,7 +177,7 @@ class ControlLoop:
                 self.clock_steps.popleft()
             self._feed_until(step)
             self._run_step(k, step)
-            if (k + 1) % (sched.physics_hz // sched.control_steps) == 0:  # once per simulated second
+            if (k + 1) % sched.ticks_per_second == 0:  # once per simulated second
                 self.send_diag("diag", {"role": self.shell.role, "body": self.diagnostics()})
 
     def _missing(self, want_sample: int, want_share: int | None) -> list[str]:
@@ -198,8 +194,8 @@ class ControlLoop:
     def run_wall(self, t0: float) -> None:
         self.t0 = t0
         sched = self.sched
-        event_driven = sched.control_steps % sched.sensor_steps == 0
-        h = sched.control_steps / sched.physics_hz
+        event_driven = sched.samples_are_clock
+        h = sched.control_period_s
         end_wall = t0 + sched.ticks * h + 1.0
         next_diag = time.time() + DIAG_PERIOD_S
         k_next = 0
@@ -213,7 +209,7 @@ class ControlLoop:
                 self._take(self.shell.inbox.drain(min(0.1, max(0.0, end_wall - now))), feed=True)
                 newest = self.newest_tick_sample  # the sample taken at the control instant itself
                 if newest >= sched.tick_step(k_next):
-                    k = newest // sched.control_steps
+                    k = sched.tick_of(newest)
                     self.ticks_skipped += k - k_next
                     self._run_step(k, sched.tick_step(k))
                     k_next = k + 1
@@ -231,8 +227,13 @@ class ControlLoop:
 
     # ------------------------------------------------------------ reporting
     def diagnostics(self) -> dict[str, Any]:
-        def pct(values, q):
-            return float(np.percentile(np.fromiter(values, float), q)) if len(values) else None
+        """This loop's and its core's figures (JSON-ready: string keys)."""
+
+        def us(values: deque[float], q: float) -> float:
+            return (percentile(values, q) or 0.0) * 1e6
+
+        def ms(values: deque[float], q: float) -> float:
+            return (percentile(values, q) or 0.0) * 1e3
 
         return {
             "role": self.shell.role,
@@ -241,14 +242,10 @@ class ControlLoop:
             "ticks_done": self.ticks_done,
             "ticks_skipped": self.ticks_skipped,
             "wrong_sender": self.wrong_sender,
-            "compute_us_p50": (pct(self.compute_s, 50) or 0.0) * 1e6,
-            "compute_us_p99": (pct(self.compute_s, 99) or 0.0) * 1e6,
+            "compute_us_p50": us(self.compute_s, 50),
+            "compute_us_p99": us(self.compute_s, 99),
             "input_age_ms": {
-                str(j): {
-                    "p50": (pct(a, 50) or 0.0) * 1e3,
-                    "p99": (pct(a, 99) or 0.0) * 1e3,
-                    "max": max(a) * 1e3 if a else None,
-                }
+                str(j): {"p50": ms(a, 50), "p99": ms(a, 99), "max": max(a) * 1e3 if a else None}
                 for j, a in self.ages.items()
             },
             "rejected": dict(self.shell.bus.rejected),

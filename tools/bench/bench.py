@@ -2,7 +2,6 @@
 
 from __future__ import annotations
 
-import argparse
 import time
 
 import numpy as np
@@ -98,7 +97,7 @@ def zenoh_round_trip(n: int = 1000, rate_hz: float = 100.0) -> np.ndarray:
     import zenoh
 
     from formation.net.bus import make_config
-    from formation.tools.launcher.launcher import free_port
+    from formation.net.ports import free_port
 
     port = free_port()
     key = f"bench/{uuid.uuid4().hex[:8]}"
@@ -204,9 +203,9 @@ def bench_monitor(duration_s: float | None, followers: int = 19) -> None:
     from pathlib import Path
 
     from formation.net.bus import Bus, make_config
+    from formation.net.ports import LOOPBACK, free_port
     from formation.schedule import Schedule
     from formation.tools.experiments.scenario_gen import team
-    from formation.tools.launcher.launcher import free_port
 
     d = duration_s or 10.0
     s = team(followers).with_overrides(duration_s=d)
@@ -214,10 +213,9 @@ def bench_monitor(duration_s: float | None, followers: int = 19) -> None:
     sched = Schedule.of(s)
     ns = f"bench-{uuid.uuid4().hex[:8]}"
     port = free_port()
-    with tempfile.TemporaryDirectory() as tmp:
+    with tempfile.TemporaryDirectory() as tmp, Bus("bench", ns, make_config([f"tcp/{LOOPBACK}:{port}"], [])) as bus:
         out = Path(tmp)
         (out / "scenario.toml").write_text(s.to_toml())
-        bus = Bus("bench", ns, make_config([f"tcp/127.0.0.1:{port}"], []))
         child = None
         try:
             send = {}
@@ -318,20 +316,18 @@ def bench_monitor(duration_s: float | None, followers: int = 19) -> None:
             if child is not None and child.poll() is None:
                 child.kill()
                 child.wait()
-            bus.close()
     print(
         "A real 20-robot team is 22 processes: on this 2-core machine it does not keep up with 100 Hz "
         "(run it with: formation scenario generate --followers 19 > t.toml; formation run --scenario t.toml)."
     )
 
 
-def main(args: argparse.Namespace) -> int:
-    if args.what == "core":
-        bench_core(args.duration)
-    elif args.what == "loop":
-        bench_loop(args.duration)
-    elif args.what == "monitor":
-        bench_monitor(args.duration)
+BENCHES = {"core": bench_core, "loop": bench_loop, "monitor": bench_monitor}
+
+
+def main(what: str, duration_s: float | None = None) -> int:
+    """Print the figures of benchmark ``what`` (core, loop or monitor); ``duration_s`` of each run."""
+    BENCHES[what](duration_s)
     return 0
 
 

@@ -1,4 +1,7 @@
-"""``formation``: the one command-line entry point. Each subcommand lives in its own module."""
+"""``formation``: the one command-line entry point, a thin layer on :mod:`formation.api` and the
+processes' ``main(options)``. Options are defined in :mod:`formation.tools.cli.options`; failures
+(:mod:`formation.errors`) become one line on stderr and their exit code here, and nowhere below.
+"""
 
 from __future__ import annotations
 
@@ -7,7 +10,8 @@ import sys
 from collections.abc import Callable, Sequence
 
 from formation.config import ScenarioError
-from formation.net.shell import add_scenario_options, add_zenoh_options
+from formation.errors import EXIT_INTERRUPTED, BadInput, FormationError
+from formation.tools.cli.options import add_scenario_options, scenario_choice
 
 DESCRIPTION = """\
 Distributed formation control of wheeled robots (ADFOFTSMC and two baselines), run in one
@@ -33,9 +37,8 @@ By hand (e.g. on several hosts), every process in one namespace, then one start:
 
 
 def load_scenario(args: argparse.Namespace):
-    from formation.net.shell import scenario_from_args
-
-    return scenario_from_args(args)
+    """The scenario named by --scenario with the command line's overrides."""
+    return scenario_choice(args).load()
 
 
 def _cmd_scenario(args: argparse.Namespace) -> int:
@@ -45,7 +48,7 @@ def _cmd_scenario(args: argparse.Namespace) -> int:
         from formation.tools.experiments.scenario_gen import team
 
         if args.followers is None:
-            raise ScenarioError("formation scenario generate: give --followers N")
+            raise BadInput("give --followers N")
         sys.stdout.write(team(args.followers, control_hz=args.control_hz).to_toml())
         return 0
     if args.action == "list":
@@ -53,7 +56,7 @@ def _cmd_scenario(args: argparse.Namespace) -> int:
             print(f"{name:14s} {scenario.load(name).description}")
         return 0
     if args.target is None:
-        raise ScenarioError(f"formation scenario {args.action}: give a scenario name or file")
+        raise BadInput("give a scenario name or file")
     s = scenario.load(args.target)
     if args.action == "show":
         sys.stdout.write(s.to_toml())
@@ -66,11 +69,11 @@ def _cmd_scenario(args: argparse.Namespace) -> int:
 
 
 def _cmd_simulate(args: argparse.Namespace) -> int:
-    from formation.simulation import simulate
+    from formation import api
     from formation.tools.cli.progress import Progress
 
     s = load_scenario(args)
-    record = simulate(s, Progress(f"simulate {s.name} {s.controller}"))
+    record = api.simulate(s, Progress(f"simulate {s.name} {s.controller}"))
     m = record.save(args.out)
     if args.rerun:
         from formation.tools.recording.recording import record_run
@@ -92,69 +95,11 @@ def _cmd_reproduce(args: argparse.Namespace) -> int:
     )
 
 
-def _cmd_run(args: argparse.Namespace) -> int:
-    from formation.tools.launcher.launcher import Launcher, default_out
-
-    s = load_scenario(args)  # a bad scenario is rejected before any process starts
-    out = args.out or default_out(s)
-    extra: dict[str, list[str]] = {}
-    if args.lockstep_timeout is not None:
-        for sub_name in ("plant", "agent", "leader", "monitor"):
-            extra[sub_name] = ["--lockstep-timeout", str(args.lockstep_timeout)]
-    monitor = list(extra.get("monitor", []))
-    if args.no_rerun:
-        monitor.append("--no-rerun")
-    if args.rerun_serve is not None:
-        monitor += ["--rerun-serve", str(args.rerun_serve)]
-    if args.rerun_connect:
-        monitor += ["--rerun-connect", args.rerun_connect]
-    bridged = tuple(int(x) for x in args.bridge.split(",")) if args.bridge else ()
-    try:
-        launcher = Launcher(
-            s,
-            out,
-            args.clock,
-            namespace=args.namespace,
-            extra_args={**extra, "monitor": monitor},
-            bridged=bridged,
-            listen_port=args.port,
-        )
-    except ValueError as exc:
-        raise ScenarioError(str(exc)) from None
-    return launcher.run()
-
-
-def _process_command(module: str) -> Callable[[argparse.Namespace], int]:
-    def run(args: argparse.Namespace) -> int:
-        import importlib
-
-        from formation.net.shell import LockstepTimeout
-
-        try:
-            return importlib.import_module(module).main(args)
-        except LockstepTimeout as exc:
-            print(f"formation {args.command}: {exc}", file=sys.stderr)
-            return 3
-        except RuntimeError as exc:
-            if type(exc).__name__ != "PlantDiverged":
-                raise
-            print(f"formation {args.command}: {exc}", file=sys.stderr)
-            return 4
-
-    return run
-
-
 def _cmd_sweep(args: argparse.Namespace) -> int:
-    from formation.tools.experiments.sweep import run_sweep
+    from formation import api
 
-    return run_sweep(args.spec, args.out, clock=args.clock, networked=args.networked, jobs=args.jobs, rerun=args.rerun)
-
-
-def _cmd_start(args: argparse.Namespace) -> int:
-    from formation.tools.launcher.launcher import start_run
-
-    roles = [r.strip() for r in args.roles.split(",") if r.strip()]
-    return start_run(args.namespace, roles, args.clock, args.listen, args.connect, args.zenoh_config, args.timeout)
+    api.sweep(args.spec, args.out, args.clock, networked=args.networked, jobs=args.jobs, rerun=args.rerun)
+    return 0
 
 
 def _cmd_view(args: argparse.Namespace) -> int:
@@ -187,7 +132,7 @@ def _cmd_snapshot(args: argparse.Namespace) -> int:
 def _cmd_bench(args: argparse.Namespace) -> int:
     from formation.tools.bench import bench
 
-    return bench.main(args)
+    return bench.main(args.what, args.duration)
 
 
 # Commands defined in their own module under formation.tools.cli.commands: each module has
@@ -247,74 +192,10 @@ def build_parser() -> argparse.ArgumentParser:
     )
     commands["reproduce"] = _cmd_reproduce
 
-    p = sub.add_parser(
-        "run",
-        help="run the team as separate processes over Zenoh (the main job)",
-        description="Start the plant emulator, the leader, one agent per follower and the monitor "
-        "as processes talking over Zenoh on 127.0.0.1; run the scenario; write "
-        "DIR/metrics.json, DIR/timeseries.npz, DIR/ground_truth.npz, DIR/scenario.toml "
-        "and DIR/logs/.",
-    )
-    add_scenario_options(p, "paper-100hz")
-    p.add_argument(
-        "--clock",
-        choices=["wall", "lockstep"],
-        default="wall",
-        help="wall: real time, as on robots (default); lockstep: deterministic, as fast as the CPU allows",
-    )
-    p.add_argument(
-        "--out",
-        type=Path,
-        default=None,
-        metavar="DIR",
-        help="output directory (default: runs/<time>-<scenario>-<controller>/)",
-    )
-    p.add_argument("--namespace", default=None, help="Zenoh key namespace (default: a fresh random one)")
-    p.add_argument(
-        "--lockstep-timeout",
-        type=float,
-        default=None,
-        metavar="S",
-        help="lockstep: a process that waits this long for an input fails, naming it (default 20 s)",
-    )
-    p.add_argument(
-        "--bridge",
-        default=None,
-        metavar="IDS",
-        help="robots driven by an external bridge (comma-separated ids): the emulator runs the others "
-        "and the run starts when the bridge's token alive/plant/<ids joined by -> appears",
-    )
-    p.add_argument(
-        "--port",
-        type=int,
-        default=None,
-        metavar="PORT",
-        help="the launcher's Zenoh listen port on 127.0.0.1 (default: a free one); others connect to it",
-    )
-    from formation.tools.monitor.monitor import add_recording_options
+    from formation.tools.cli.commands import processes
 
-    add_recording_options(p)
-    commands["run"] = _cmd_run
-
-    from formation.net.shell import add_process_options
-
-    for name, module, helptext in (
-        ("plant", "formation.plant.emulator", "the robot emulator process (one implementation of the wire contract)"),
-        ("agent", "formation.agents.agent", "one follower's controller process"),
-        ("leader", "formation.leader.leader", "the leader's process"),
-        ("monitor", "formation.tools.monitor.monitor", "the monitor process (listens to everything, commands nothing)"),
-    ):
-        import importlib
-
-        p = sub.add_parser(
-            name,
-            help=helptext,
-            description=helptext.capitalize() + ". Normally started by "
-            "'formation run'; runnable by hand, e.g. on another host.",
-        )
-        add_process_options(p)
-        importlib.import_module(module).add_arguments(p)
-        commands[name] = _process_command(module)
+    commands.update(processes.register_run(sub))
+    commands.update(processes.register_processes(sub))
 
     p = sub.add_parser(
         "sweep",
@@ -338,19 +219,7 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--rerun", action="store_true", help="also write DIR/runs/<point>/recording.rrd for every run")
     commands["sweep"] = _cmd_sweep
 
-    p = sub.add_parser(
-        "start",
-        help="start a run whose processes were started by hand (waits for them)",
-        description="For processes started by hand (e.g. on several hosts): wait until every role "
-        "has declared itself in the namespace, then send the start message. Roles: plant "
-        "(or plant/<ids>), leader, agent/<id>, monitor.",
-    )
-    p.add_argument("--namespace", required=True)
-    p.add_argument("--roles", required=True, help="comma-separated, e.g. plant,leader,agent/1,agent/2,monitor")
-    p.add_argument("--clock", choices=["wall", "lockstep"], default="wall")
-    add_zenoh_options(p)
-    p.add_argument("--timeout", type=float, default=60.0, metavar="S", help="give up after S seconds (default 60)")
-    commands["start"] = _cmd_start
+    commands.update(processes.register_start(sub))
 
     p = sub.add_parser(
         "view",
@@ -398,14 +267,22 @@ def build_parser() -> argparse.ArgumentParser:
 def main(argv: Sequence[str] | None = None) -> int:
     parser = build_parser()
     args = parser.parse_args(argv)
+    return run_command(args)
+
+
+def run_command(args: argparse.Namespace) -> int:
+    """Run the parsed command; a failure is one line on stderr and its exit code (formation.errors)."""
     try:
         return args._commands[args.command](args)
     except ScenarioError as exc:
         print(f"formation {args.command}: {exc}", file=sys.stderr)
-        return 2
+        return BadInput.exit_code
+    except FormationError as exc:
+        print(f"formation {args.command}: {exc}", file=sys.stderr)
+        return exc.exit_code
     except KeyboardInterrupt:
         print(f"formation {args.command}: interrupted", file=sys.stderr)
-        return 130
+        return EXIT_INTERRUPTED
 
 
 if __name__ == "__main__":

@@ -15,10 +15,8 @@ SIGKILL, each with a timeout, so no process is left behind.
 
 from __future__ import annotations
 
-import json
 import os
 import signal
-import socket
 import subprocess
 import sys
 import threading
@@ -29,45 +27,19 @@ from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any
 
+from formation.errors import EXIT_INTERRUPTED, EXIT_OK, BadInput, RunFailed
 from formation.net.bus import Bus, make_config
+from formation.net.ports import LOOPBACK, free_port
 from formation.net.shell import role_file
-from formation.results import finite_or_null
+from formation.options import RecordingOptions
 from formation.scenario import Scenario
 
-START_DELAY_S = 1.0  # wall clock: t0 this far after the start message, so every process is waiting
-READY_TIMEOUT_S = 60.0
+from .barrier import READY_TIMEOUT_S, START_DELAY_S, RoleWatch, start_run
+from .merge import merge_results
+
+__all__ = ["Launcher", "default_out", "free_port", "start_run"]
+
 TEARDOWN_S = (3.0, 2.0)  # grace after SIGINT, then after SIGTERM, before SIGKILL
-
-
-def free_port() -> int:
-    with socket.socket(socket.AF_INET, socket.SOCK_STREAM) as s:
-        s.bind(("127.0.0.1", 0))
-        return s.getsockname()[1]
-
-
-class RoleWatch:
-    """The roles whose liveliness tokens a session sees: the start barrier of a run."""
-
-    def __init__(self, bus: Bus):
-        self.alive: set[str] = set()
-        self._cond = threading.Condition()
-        bus.watch_alive(self._on_change)
-
-    def _on_change(self, role: str, up: bool) -> None:
-        with self._cond:
-            (self.alive.add if up else self.alive.discard)(role)
-            self._cond.notify_all()
-
-    def wait(self, roles: set[str], timeout_s: float, abort=None) -> set[str]:
-        """Block until every role is up; returns the roles still missing (empty: all up). ``abort()``
-        is polled every 0.1 s and ends the wait early when it returns True."""
-        deadline = time.monotonic() + timeout_s
-        with self._cond:
-            while not roles <= self.alive:
-                if (abort is not None and abort()) or time.monotonic() > deadline:
-                    break
-                self._cond.wait(0.1)
-            return set(roles) - self.alive
 
 
 @dataclass
@@ -95,22 +67,29 @@ class Launcher:
         extra_args: dict[str, list[str]] | None = None,
         bridged: tuple[int, ...] = (),
         listen_port: int | None = None,
+        lockstep_timeout_s: float | None = None,
+        recording: RecordingOptions | None = None,
     ):
+        """``extra_args``: more command-line arguments per role (``agent/3``) or kind (``agent``);
+        ``lockstep_timeout_s`` (None: the processes' default) and ``recording`` (None: the default,
+        a file) become every child's, respectively the monitor's, arguments."""
         self.scenario = scenario
         self.out = Path(out)
         self.clock = clock
         self.namespace = namespace or f"run-{uuid.uuid4().hex[:8]}"
         self.echo = echo
         self.extra_args = extra_args or {}
+        self.lockstep_timeout_s = lockstep_timeout_s
+        self.recording = recording if recording is not None else RecordingOptions()
         self.children: list[Child] = []
         # Robots whose plant is not emulated here: a bridge (or any process) declares the role
         # plant/<ids> itself; the emulator handles the rest.
         self.bridged = tuple(bridged)
         for r in self.bridged:
             if r not in scenario.robot_ids:
-                raise ValueError(f"--bridge {r}: not a robot of {scenario.source} (robots: {scenario.robot_ids})")
+                raise BadInput(f"--bridge {r}: not a robot of {scenario.source} (robots: {scenario.robot_ids})")
         if self.bridged and clock != "wall":
-            raise ValueError("--bridge needs --clock wall: in lockstep the one plant owns the clock")
+            raise BadInput("--bridge needs --clock wall: in lockstep the one plant owns the clock")
         self.port = listen_port or free_port()
         self.failure: str | None = None
         self.monitor_failure: str | None = None
@@ -132,7 +111,7 @@ class Launcher:
             "--clock",
             self.clock,
             "--connect",
-            f"tcp/127.0.0.1:{self.port}",
+            f"tcp/{LOOPBACK}:{self.port}",
             "--out",
             str(self.out),
         ]
@@ -142,6 +121,10 @@ class Launcher:
             argv += ["--ground-truth", str(self.out / "ground_truth.npz")]
             if rest:
                 argv += ["--robots", rest[0].replace("-", ",")]
+        if sub == "monitor":
+            argv += self.recording.argv()
+        if self.lockstep_timeout_s is not None:
+            argv += ["--lockstep-timeout", repr(float(self.lockstep_timeout_s))]
         return argv + self.extra_args.get(role, []) + self.extra_args.get(sub, [])
 
     def roles(self) -> list[str]:
@@ -191,7 +174,8 @@ class Launcher:
     def _wait_ready(self, bus: Bus) -> None:
         want = {c.role for c in self.children} | set(self.external_roles())
         if self.external_roles():
-            self.say(f"waiting for {', '.join(self.external_roles())} (started elsewhere) on tcp/127.0.0.1:{self.port}")
+            where = f"tcp/{LOOPBACK}:{self.port}"
+            self.say(f"waiting for {', '.join(self.external_roles())} (started elsewhere) on {where}")
 
         def abort() -> bool:
             self._check_children(before_start=True)
@@ -250,39 +234,14 @@ class Launcher:
         (self.out / "scenario.toml").write_text(self.scenario.to_toml())
         self.children = [Child(r, self._argv(r), self.out / "logs" / f"{role_file(r)}.log") for r in self.roles()]
         old = {s: signal.signal(s, self._on_sigint) for s in (signal.SIGINT, signal.SIGTERM)}
-        bus = Bus("launcher", self.namespace, make_config([f"tcp/127.0.0.1:{self.port}"], []))
         t_start = time.time()
         try:
-            send_start = bus.publisher(bus.keys.start, realtime=False)
-            send_stop = bus.publisher(bus.keys.stop, realtime=False)
-            for c in self.children:
-                self._spawn(c)
-            self.say(
-                f"namespace {self.namespace}, {len(self.children)} processes, clock {self.clock}, "
-                f"{self.scenario.duration_s:g} s of {self.scenario.name} with {self.scenario.controller}"
-            )
-            self._wait_ready(bus)
-            if self.failure is None and not self.interrupted:
-                t0 = time.time() + (START_DELAY_S if self.clock == "wall" else 0.0)
-                send_start(
-                    "start",
-                    {
-                        "t0_wall_s": t0,
-                        "clock": self.clock,
-                        "roles": [c.role for c in self.children] + self.external_roles(),
-                    },
-                )
-                self.say("started")
-                self._watch(t0)
-            if self.interrupted:
-                self.say("interrupted: stopping every process")
-                send_stop("stop", {"reason": "interrupted"})
-            elif self.failure:
-                self.say(f"FAILED: {self.failure}")
-                send_stop("stop", {"reason": "a process failed"})
+            with Bus("launcher", self.namespace, make_config([f"tcp/{LOOPBACK}:{self.port}"], [])) as bus:
+                try:
+                    self._run(bus)
+                finally:
+                    self._teardown()  # while the session is open: the stop message must get out
         finally:
-            self._teardown()
-            bus.close()
             for s, h in old.items():
                 signal.signal(s, h)
         wall = time.time() - t_start
@@ -294,10 +253,40 @@ class Launcher:
                 f"{metrics['final_E']:.4f} m -> {self.out}/metrics.json"
             )
         if self.failure or self.monitor_failure:
-            return 1
+            return RunFailed.exit_code
         if self.interrupted:
-            return 130
-        return 0
+            return EXIT_INTERRUPTED
+        return EXIT_OK
+
+    def _run(self, bus: Bus) -> None:
+        """Spawn, wait for every token, start, watch; a failure or Ctrl-C sends ``stop``."""
+        send_start = bus.publisher(bus.keys.start, realtime=False)
+        send_stop = bus.publisher(bus.keys.stop, realtime=False)
+        for c in self.children:
+            self._spawn(c)
+        self.say(
+            f"namespace {self.namespace}, {len(self.children)} processes, clock {self.clock}, "
+            f"{self.scenario.duration_s:g} s of {self.scenario.name} with {self.scenario.controller}"
+        )
+        self._wait_ready(bus)
+        if self.failure is None and not self.interrupted:
+            t0 = time.time() + (START_DELAY_S if self.clock == "wall" else 0.0)
+            send_start(
+                "start",
+                {
+                    "t0_wall_s": t0,
+                    "clock": self.clock,
+                    "roles": [c.role for c in self.children] + self.external_roles(),
+                },
+            )
+            self.say("started")
+            self._watch(t0)
+        if self.interrupted:
+            self.say("interrupted: stopping every process")
+            send_stop("stop", {"reason": "interrupted"})
+        elif self.failure:
+            self.say(f"FAILED: {self.failure}")
+            send_stop("stop", {"reason": "a process failed"})
 
     def _watch(self, t0: float) -> None:
         s = self.scenario
@@ -316,137 +305,10 @@ class Launcher:
                 return
             time.sleep(0.05)
 
-    # ------------------------------------------------------------ results
-    def _metrics_from_ground_truth(self) -> dict[str, Any] | None:
-        """E(t) and the indices from DIR/ground_truth.npz (no control data: that came from the monitor)."""
-        import numpy as np
-
-        from formation.formation_error import FormationGeometry
-        from formation.results import RunRecord
-
-        gt_path = self.out / "ground_truth.npz"
-        if not gt_path.exists():
-            return None
-        gt = np.load(gt_path)
-        order = [list(gt["robot_ids"]).index(r) for r in self.scenario.robot_ids]
-        geometry = FormationGeometry(self.scenario)
-        record = RunRecord.empty(self.scenario)
-        for t, states in zip(gt["time"], gt["states"]):
-            st = states[order]
-            record.add_ground_truth(float(t), st, geometry.errors(st[:, :2]))
-        record = record.finish()
-        m = record.metrics()
-        m["source"] = "ground_truth.npz (the monitor's results are missing)"
-        return m
-
     def merge_results(self, wall_s: float) -> dict[str, Any] | None:
         """metrics.json = the monitor's metrics + real-time and network figures from every process."""
-        path = self.out / "metrics.json"
-        if path.exists() and self.monitor_failure is None:
-            metrics = json.loads(path.read_text())
-        else:
-            metrics = self._metrics_from_ground_truth()
-            if metrics is None:
-                self.say("no metrics.json: neither the monitor nor the plant wrote results")
-                return None
-            self.say("metrics.json computed from the plant's ground truth (the monitor's are missing)")
-        diag = {}
-        for c in self.children:
-            f = self.out / "diag" / f"{c.name}.json"
-            if f.exists():
-                diag[c.name] = json.loads(f.read_text())
-        plant = diag.get("plant", {})
-        metrics["run"] = {
-            "clock": self.clock,
-            "namespace": self.namespace,
-            "wall_time_s": wall_s,
-            "exit": "failed" if self.failure or self.monitor_failure else ("interrupted" if self.interrupted else "ok"),
-            "failure": self.failure or self.monitor_failure,
-        }
-        period_ms = 1000.0 / self.scenario.rates.sensor_hz
-        # a hiccup is not a verdict: more than 1 % of the samples late by a period, or a p99 lateness of a
-        # whole period, is
-        samples = plant.get("samples_published") or 1
-        kept_up = self.clock != "wall" or (
-            (plant.get("overruns") or 0) <= 0.01 * samples and (plant.get("lateness_ms_p99") or 0.0) < period_ms
-        )
-        if not kept_up:
-            self.say(
-                f"WARNING: the machine did not keep up with real time (plant overruns {plant.get('overruns')}, "
-                f"lateness p99 {plant.get('lateness_ms_p99') or 0:.1f} ms against a {period_ms:g} ms period): "
-                "this run's numbers say more about the CPU than about the control"
-            )
-        metrics["realtime"] = {
-            k: plant.get(k)
-            for k in (
-                "achieved_sensor_hz",
-                "overruns",
-                "lateness_ms_p50",
-                "lateness_ms_p99",
-                "lateness_ms_max",
-                "loop_latency_ms_p50",
-                "loop_latency_ms_p99",
-                "loop_latency_ms_max",
-                "watchdog_trips",
-                "commands_stale",
-            )
-        }
-        metrics["realtime"]["kept_up"] = kept_up
-        links = {}
-        for d in diag.values():
-            links.update(d.get("links") or {})
-        agents = {name: d for name, d in diag.items() if name.startswith("agent")}
-        metrics["network"] = {
-            "links": links,  # per receiving link: sent, delivered, dropped, delayed, delay p50/p99
-            "input_age_ms": {name: d.get("input_age_ms") for name, d in agents.items()},
-            "safe_stops": {name: d.get("safe_stops") for name, d in agents.items()},
-            "stale_inputs_used": {name: d.get("stale_used") for name, d in agents.items()},
-            "unused_inputs": {name: d.get("unused_inputs") for name, d in agents.items()},
-            "rejected": {
-                **{name: d.get("rejected", {}) for name, d in diag.items()},
-                "monitor": metrics.get("monitor", {}).get("rejected", {}),
-            },
-            "ticks_skipped": {name: d.get("ticks_skipped") for name, d in diag.items() if "ticks_skipped" in d},
-            "stale_policy": self.scenario.agent.stale_policy,
-            "sample_period_s": 1.0 / self.scenario.rates.sensor_hz,
-        }
-        metrics["events"] = sorted(
-            (ev for d in diag.values() for ev in (d.get("events") or [])), key=lambda ev: ev.get("t_s", 0.0)
-        )
-        path.write_text(json.dumps(finite_or_null(metrics), indent=2) + "\n")
-        return metrics
+        return merge_results(self, wall_s)
 
 
 def default_out(scenario: Scenario) -> Path:
     return Path("runs") / f"{time.strftime('%Y%m%d-%H%M%S')}-{scenario.name}-{scenario.controller}"
-
-
-def start_run(
-    namespace: str,
-    roles: list[str],
-    clock: str,
-    listen: list[str],
-    connect: list[str],
-    config_file: Path | None = None,
-    timeout_s: float = READY_TIMEOUT_S,
-) -> int:
-    """``formation start``: for processes started by hand, wait for their tokens and start the run.
-
-    The same barrier as :class:`Launcher` without spawning anything: the run starts once every role
-    in ``roles`` has declared its liveliness token.
-    """
-    bus = Bus("launcher", namespace, make_config(listen, connect, config_file))
-    try:
-        watch = RoleWatch(bus)
-        send_start = bus.publisher(bus.keys.start, realtime=False)
-        missing = watch.wait(set(roles), timeout_s)
-        if missing:
-            print(f"[start] not ready after {timeout_s:g} s: {', '.join(sorted(missing))}")
-            return 1
-        t0 = time.time() + (START_DELAY_S if clock == "wall" else 0.0)
-        send_start("start", {"t0_wall_s": t0, "clock": clock, "roles": list(roles)})
-        time.sleep(0.5)  # let the message leave before the session closes
-        print(f"[start] started {len(roles)} processes in namespace {namespace} ({clock} clock)")
-        return 0
-    finally:
-        bus.close()

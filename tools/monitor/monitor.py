@@ -12,23 +12,29 @@ nothing but its liveliness token, so stopping it cannot change the control.
 
 from __future__ import annotations
 
-import argparse
 import logging
 import time
+from collections.abc import Iterable
 from pathlib import Path
 from typing import Any
 
 import numpy as np
 
-from formation.formation_error import FormationGeometry
-from formation.net.shell import LockstepTimeout, ProcessShell, setup_logging
+from formation.errors import LockstepTimeout
+from formation.faults import link_name
+from formation.net.inbox import Arrival, Kind
+from formation.net.shell import ProcessShell, setup_logging
+from formation.options import MonitorOptions
 from formation.results import RunRecord
 from formation.schedule import Schedule
+from formation.stats import percentile
 
 log = logging.getLogger("formation.monitor")
 
 
 class Monitor:
+    """Assembles the team's messages into ground-truth and control rows of a :class:`RunRecord`."""
+
     def __init__(self, shell: ProcessShell, recorder: Any = None):
         self.shell = shell
         s = shell.scenario
@@ -37,12 +43,12 @@ class Monitor:
         self.ids = s.robot_ids
         self.row = {r: k for k, r in enumerate(self.ids)}
         self.followers = [f.id for f in s.followers]
-        self.geometry = FormationGeometry(s)
+        self.hears = {f.id: tuple(f.hears) for f in s.followers}
         self.recorder = recorder
         bus = shell.bus
-        for kind in ("sensor", "cmd", "share"):
-            bus.subscribe(f"{bus.keys.root}/robot/*/{kind}", kind, shell.inbox.handler(kind))
-        bus.subscribe(f"{bus.keys.root}/diag/**", "diag", shell.inbox.handler("diag"))
+        for kind in (Kind.SENSOR, Kind.CMD, Kind.SHARE):  # every robot's: the key's robot is the message's
+            bus.subscribe(f"{bus.keys.root}/robot/*/{kind.value}", kind.value, shell.inbox.handler(kind))
+        bus.subscribe(f"{bus.keys.root}/diag/**", "diag", shell.inbox.handler(Kind.DIAG))
         self.samples: dict[int, dict[int, np.ndarray]] = {}
         self.commands: dict[int, dict[int, dict[str, Any]]] = {}
         self.shares: dict[int, dict[int, dict[str, Any]]] = {}
@@ -59,7 +65,7 @@ class Monitor:
         self.last_progress = time.monotonic()
         self.t_now = 0.0  # newest simulated time seen, s
         self._events_seen: dict[str, int] = {}
-        self._link_totals: dict[str, dict[str, float]] = {}
+        self._link_totals: dict[tuple[int, int], dict[str, float]] = {}  # (sender, receiver) -> totals
         self._rejected_seen: dict[str, int] = {}
         self._windows = sorted(
             (when, f"fault window {edge} ({self._outage_text(o)}): {when:g} s")
@@ -71,37 +77,38 @@ class Monitor:
 
     @property
     def complete(self) -> bool:
-        return self.next_sample_step >= self.sched.sensor_samples * self.sched.sensor_steps
+        return self.next_sample_step >= self.sched.end_sensor_step
 
     # ------------------------------------------------------------ intake
     def on_alive(self, role: str, up: bool) -> None:
         """Liveliness of every process, as events (called from a Zenoh thread: only queue it)."""
-        self.shell.inbox.put("alive", None, {"role": role, "up": up})
+        self.shell.inbox.put(Kind.ALIVE, None, {"role": role, "up": up})
 
-    def _take(self, items) -> None:
-        for kind, env, f, arrival in items:
-            if kind == "alive":
+    def _take(self, arrivals: Iterable[Arrival]) -> None:
+        for a in arrivals:
+            f = a.fields
+            if a.kind is Kind.ALIVE:
                 self._event(f"process {f['role']} {'up' if f['up'] else 'down'}", "INFO" if f["up"] else "WARN")
                 continue
-            if kind == "diag":
+            if a.kind is Kind.DIAG:
                 self._on_diag(f["role"], f["body"])
                 continue
             robot = f["robot"]
             if robot not in self.row or not 0 <= f["step"] <= self.sched.total_steps:
                 self.shell.bus.reject(
                     "implausible_step" if robot in self.row else "unknown_robot",
-                    f"{kind} of robot {robot} at step {f['step']}",
+                    f"{a.kind.value} of robot {robot} at step {f['step']}",
                 )
                 continue
-            if kind == "sensor":
+            if a.kind is Kind.SENSOR:
                 self.samples.setdefault(f["step"], {})[robot] = np.array(f["state"])
                 if self.shell.clock == "wall":
-                    self.log_lag_s.append(time.time() - env.sent_s)
-            elif kind == "cmd":
+                    self.log_lag_s.append(time.time() - a.envelope.sent_s)
+            elif a.kind is Kind.CMD:
                 self.commands.setdefault(f["step"], {})[robot] = f
-            else:
+            elif a.kind is Kind.SHARE:
                 self.shares.setdefault(f["step"], {})[robot] = f
-                self.share_latency_ms[robot].append((arrival - env.sent_s) * 1000.0)
+                self.share_latency_ms[robot].append((a.time_s - a.envelope.sent_s) * 1000.0)
         self._assemble()
         self._assemble_control()
 
@@ -159,25 +166,28 @@ class Monitor:
             self._link_health(robot, body.get("links") or {}, t)
 
     def _link_health(self, robot: int, links: dict[str, Any], t: float) -> None:
-        """Per incoming share link of ``robot``: loss over the last diagnostics period and the delay."""
+        """Per incoming share link of ``robot``: loss over the last diagnostics period and the delay.
+
+        ``links`` is the agent's diagnostics (JSON keys); each link of the graph is looked up by its key.
+        """
         health, latency, loss = {}, {}, {}
-        for name, c in links.items():
-            if not name.startswith("share:") or not isinstance(c, dict):
+        stale_ms = self.scenario.agent.stale_after_ms
+        for sender in self.hears[robot]:
+            c = links.get(link_name("share", sender, robot))
+            if not isinstance(c, dict):
                 continue
-            sender = int(name.split(":")[1].split("->")[0])
-            prev = self._link_totals.get(name, {"sent": 0, "delivered": 0})
+            link = (sender, robot)
+            prev = self._link_totals.get(link, {"sent": 0, "delivered": 0})
             sent = c.get("sent", 0) - prev["sent"]
             delivered = c.get("delivered", 0) - prev["delivered"]
-            self._link_totals[name] = {"sent": c.get("sent", 0), "delivered": c.get("delivered", 0)}
+            self._link_totals[link] = {"sent": c.get("sent", 0), "delivered": c.get("delivered", 0)}
             frac = 1.0 - delivered / sent if sent > 0 else 0.0
-            key = (sender, robot)
-            loss[key] = max(0.0, frac)
-            latency[key] = float(c.get("delay_p50_ms", 0.0))
-            stale_ms = self.scenario.agent.stale_after_ms
-            health[key] = (
+            loss[link] = max(0.0, frac)
+            latency[link] = float(c.get("delay_p50_ms", 0.0))
+            health[link] = (
                 "lost"
                 if sent > 0 and delivered == 0
-                else ("late" if frac > 0.2 or latency[key] > stale_ms else "fresh")
+                else ("late" if frac > 0.2 or latency[link] > stale_ms else "fresh")
             )
         if health:
             self.recorder.log_links(t, health, latency, loss)
@@ -208,9 +218,8 @@ class Monitor:
 
     def _ground_truth(self, step: int, got: dict[int, np.ndarray]) -> None:
         states = np.array([got[r] for r in self.ids])
-        t = step / self.sched.physics_hz
-        errors = self.geometry.errors(states[:, :2])
-        self.record.add_ground_truth(t, states, errors)
+        t = self.sched.seconds(step)
+        errors = self.record.add_ground_truth(t, states)
         self.t_now = max(self.t_now, t)
         if self.recorder is not None:
             self.recorder.log_ground_truth(t, states, errors)
@@ -226,7 +235,7 @@ class Monitor:
             step = self.next_control_step
             cmds = self.commands.get(step)
             # a share tick's row also waits for every follower's share (S, rho are sent after the command)
-            shares_due = self.sched.shares_at(step // cs)
+            shares_due = self.sched.shares_at(self.sched.tick_of(step))
             have_shares = not shares_due or all(r in self.shares.get(step, {}) for r in self.followers)
             if cmds is not None and len(cmds) == n and have_shares:
                 self._control(step, self.commands.pop(step), self.shares.pop(step, {}))
@@ -245,29 +254,25 @@ class Monitor:
             if r in shares:  # between shares (share_hz < control_hz) the last ones hold
                 self.last_s[r] = np.array(shares[r]["S"])
                 self.last_rho[r] = np.array(shares[r]["rho"])
-        t = step / self.sched.physics_hz
+        t = self.sched.seconds(step)
         torques = np.array([cmds[r].get("tau", zero) for r in self.ids])
         u = np.array([cmds[r].get("u", zero) for r in self.followers])
         S = np.array([self.last_s[r] for r in self.followers])
         rho = np.array([self.last_rho[r] for r in self.followers])
-        rec = self.record
-        rec.t_control.append(t)
-        rec.torques.append(torques)
-        rec.u.append(u)
-        rec.S.append(S)
-        rec.rho.append(rho)
+        self.record.add_control(t, torques, u, S, rho)
         if self.recorder is not None:
             self.recorder.log_control(t, torques, u, S, rho)
 
     # ------------------------------------------------------------ run
-    def run(self) -> None:
+    def run(self, lockstep_timeout_s: float) -> None:
+        """Assemble the run until every sensor instant is in (or the run is over or stopped)."""
         start = self.shell.wait_start()
         if start is None:
             return
         self._event(f"run started ({self.shell.clock} clock)")
         sched = self.sched
         end_wall = start.t0_wall_s + sched.total_steps / sched.physics_hz + 5.0
-        timeout = self.shell.args.lockstep_timeout
+        timeout = lockstep_timeout_s
         self.last_progress = time.monotonic()
         while not self.complete and not self.shell.stopping:
             items = self.shell.inbox.drain(0.2)
@@ -279,7 +284,7 @@ class Monitor:
                 if not items:  # idle: send what is buffered (busy, the recorder batches by itself)
                     self.recorder.flush()
             if self.shell.clock == "wall" and time.time() > end_wall:
-                missing = (sched.sensor_samples * sched.sensor_steps - self.next_sample_step) // sched.sensor_steps
+                missing = (sched.end_sensor_step - self.next_sample_step) // sched.sensor_steps
                 log.warning("monitor: run over with %d sensor instants not yet complete", missing)
                 break
             if self.shell.clock == "lockstep" and time.monotonic() - self.last_progress > timeout:
@@ -305,18 +310,17 @@ class Monitor:
             else:
                 self.incomplete_samples += 1
 
-    def finish(self) -> dict[str, Any] | None:
+    def finish(self, out: Path | None) -> dict[str, Any] | None:
+        """Write metrics.json and timeseries.npz into ``out`` (if given); return the metrics (None: no data)."""
         self._flush_remaining()
         record = self.record.finish()
         if len(record.t) == 0:
             log.warning("monitor: no complete sensor instant received; nothing to write")
             return None
         lat = {
-            str(r): {"p50": float(np.percentile(v, 50)), "p99": float(np.percentile(v, 99))}
-            for r, v in self.share_latency_ms.items()
-            if v
+            str(r): {"p50": percentile(v, 50), "p99": percentile(v, 99)} for r, v in self.share_latency_ms.items() if v
         }
-        lag = np.array(self.log_lag_s) * 1000.0
+        lag_ms = [x * 1000.0 for x in self.log_lag_s]
         record.extra = {
             "monitor": {
                 "complete": self.complete,
@@ -324,64 +328,30 @@ class Monitor:
                 "incomplete_ticks": self.incomplete_ticks,
                 "rejected": dict(self.shell.bus.rejected),
                 "share_latency_to_monitor_ms": lat,
-                "sample_lag_ms_p50": float(np.percentile(lag, 50)) if lag.size else None,
-                "sample_lag_ms_p99": float(np.percentile(lag, 99)) if lag.size else None,
+                "sample_lag_ms_p50": percentile(lag_ms, 50),
+                "sample_lag_ms_p99": percentile(lag_ms, 99),
             },
         }
-        if self.shell.args.out is None:
+        if out is None:
             return record.metrics()
-        return record.save(self.shell.args.out)
+        return record.save(out)
 
 
-def add_recording_options(p: argparse.ArgumentParser) -> None:
-    """Where the monitor's Rerun recording goes; shared by ``formation monitor`` and ``formation run``."""
-    g = p.add_argument_group("the monitor's Rerun recording (default: DIR/recording.rrd; never a viewer)")
-    g.add_argument("--no-rerun", action="store_true", help="write no recording")
-    g.add_argument(
-        "--rerun-serve",
-        type=int,
-        default=None,
-        metavar="PORT",
-        nargs="?",
-        const=9876,
-        help="also serve the run live on 127.0.0.1: Rerun's gRPC server on PORT (default 9876) and its web "
-        "viewer on PORT+1; the monitor prints the URL to open. The live view ends with the run",
-    )
-    g.add_argument(
-        "--rerun-connect",
-        default=None,
-        metavar="URL",
-        help="also stream to a Rerun viewer at URL (e.g. rerun+http://127.0.0.1:9876/proxy)",
-    )
-
-
-def add_arguments(p: argparse.ArgumentParser) -> None:
-    p.add_argument(
-        "--rerun-file",
-        type=Path,
-        default=None,
-        metavar="FILE",
-        help="recording file (default: DIR/recording.rrd when --out DIR is given)",
-    )
-    add_recording_options(p)
-
-
-def _recorder(args: argparse.Namespace, shell: ProcessShell) -> Any:
-    if args.no_rerun:
+def _recorder(options: MonitorOptions, shell: ProcessShell) -> Any:
+    rec_opts = options.recording
+    if not rec_opts.enabled:
         return None
-    path = args.rerun_file or (Path(args.out) / "recording.rrd" if args.out is not None else None)
-    if path is None and args.rerun_serve is None and args.rerun_connect is None:
+    path = options.recording_path
+    if path is None and rec_opts.serve_port is None and rec_opts.connect_url is None:
         return None
     from formation.tools.recording.recording import TeamRecorder
 
-    connect = args.rerun_connect
+    connect = rec_opts.connect_url
     server = None
-    if args.rerun_serve is not None:
-        if connect is not None:
-            raise SystemExit("monitor: give --rerun-serve or --rerun-connect, not both")
+    if rec_opts.serve_port is not None:
         from formation.tools.viewer.viewer import LiveServer
 
-        server = LiveServer(args.rerun_serve, args.rerun_serve + 1)
+        server = LiveServer(rec_opts.serve_port, rec_opts.serve_port + 1)
         connect = server.grpc_url
         log.info(
             "live view: open %s (a native viewer: rerun %s); it ends with the run, the recording stays in the file",
@@ -389,34 +359,34 @@ def _recorder(args: argparse.Namespace, shell: ProcessShell) -> Any:
             server.grpc_url,
         )
     rec = TeamRecorder(
-        shell.scenario, path=path, connect_url=connect, recording_id=args.namespace, wall_time=shell.clock == "wall"
+        shell.scenario,
+        path=path,
+        connect_url=connect,
+        recording_id=options.process.namespace,
+        wall_time=shell.clock == "wall",
     )
     rec.live_server = server  # stopped by main() after the recorder is closed
     return rec
 
 
-def main(args: argparse.Namespace) -> int:
-    setup_logging("monitor")
-    shell = ProcessShell("monitor", args)
-    monitor = None
-    recorder = None
-    try:
-        recorder = _recorder(args, shell)
+def main(options: MonitorOptions) -> int:
+    """Run the monitor until the run is over; write its results (every exit path, signals included)."""
+    setup_logging(options.role)
+    with ProcessShell(options.role, options.process) as shell:
+        recorder = _recorder(options, shell)
         monitor = Monitor(shell, recorder)
         shell.bus.watch_alive(monitor.on_alive)
-        monitor.run()
-        return 0
-    finally:
-        # every exit path, signals included: the metrics and the recording are written and closed
         try:
-            if monitor is not None:
-                m = monitor.finish()
+            monitor.run(options.process.lockstep_timeout_s)
+            return 0
+        finally:
+            try:
+                m = monitor.finish(options.process.out)
                 if m is not None:
                     idx = m["indices"]["paper"]
                     log.info("monitor: %d samples, RMSE %.4f, final E %.4f m", m["samples"], idx["RMSE"], m["final_E"])
-        finally:
-            if recorder is not None:
-                recorder.close()
-                if recorder.live_server is not None:
-                    recorder.live_server.stop()
-            shell.close()
+            finally:
+                if recorder is not None:
+                    recorder.close()
+                    if recorder.live_server is not None:
+                        recorder.live_server.stop()

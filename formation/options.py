@@ -1,0 +1,188 @@
+"""Typed, frozen options of every process and command, built by the CLI (``formation.tools.cli``)
+from its command line, or by hand (``formation.api``, tests). No argparse here: these classes are
+what travels into the processes and loops.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass, field
+from pathlib import Path
+from typing import TYPE_CHECKING
+
+from .errors import BadInput
+
+if TYPE_CHECKING:  # zenoh is imported by the networked processes only
+    import zenoh
+
+    from .scenario import Scenario
+
+LOCKSTEP_TIMEOUT_S = 20.0  # a lockstep wait longer than this is a failure, named loudly
+CLOCKS = ("wall", "lockstep")
+
+
+@dataclass(frozen=True)
+class ScenarioChoice:
+    """A scenario (built-in name or TOML file) with the command line's overrides (None: the file's)."""
+
+    source: str | Path = "paper-100hz"
+    controller: str | None = None
+    duration_s: float | None = None
+    seed: int | None = None
+    latency_ms: float | None = None
+    jitter_ms: float | None = None
+    loss: float | None = None
+
+    def load(self) -> Scenario:
+        """Read and validate it (raises ScenarioError naming the file, key and value)."""
+        from . import scenario as scenario_mod
+
+        return scenario_mod.load(self.source).with_overrides(
+            controller=self.controller,
+            duration_s=self.duration_s,
+            seed=self.seed,
+            latency_ms=self.latency_ms,
+            jitter_ms=self.jitter_ms,
+            loss=self.loss,
+        )
+
+
+@dataclass(frozen=True)
+class ZenohOptions:
+    """How a process reaches the others: endpoints to listen on / connect to, or a JSON5 file."""
+
+    listen: tuple[str, ...] = ()
+    connect: tuple[str, ...] = ()
+    config_file: Path | None = None
+
+    def config(self) -> zenoh.Config:
+        from .net.bus import make_config
+
+        return make_config(self.listen, self.connect, self.config_file)
+
+
+def check_clock(clock: str) -> str:
+    if clock not in CLOCKS:
+        raise BadInput(f"clock {clock!r}: expected one of {', '.join(CLOCKS)}")
+    return clock
+
+
+@dataclass(frozen=True)
+class ProcessOptions:
+    """What every networked process (plant, agent, leader, monitor) takes."""
+
+    scenario: ScenarioChoice = field(default_factory=ScenarioChoice)
+    namespace: str = "default"
+    clock: str = "wall"
+    zenoh: ZenohOptions = field(default_factory=ZenohOptions)
+    out: Path | None = None  # where the process writes its files (None: nowhere)
+    lockstep_timeout_s: float = LOCKSTEP_TIMEOUT_S
+
+    def __post_init__(self) -> None:
+        check_clock(self.clock)
+        if not self.lockstep_timeout_s > 0:
+            raise BadInput(f"--lockstep-timeout {self.lockstep_timeout_s:g}: must be positive (s)")
+
+
+@dataclass(frozen=True)
+class PlantOptions:
+    process: ProcessOptions
+    robots: tuple[int, ...] | None = None  # None: every robot of the scenario
+    ground_truth: Path | None = None  # .npz of the true states at the sensor rate
+
+    @property
+    def role(self) -> str:
+        # one plant emulating every robot is "plant"; one of several (--robots) is "plant/<ids>"
+        return "plant" if self.robots is None else "plant/" + "-".join(str(r) for r in self.robots)
+
+
+@dataclass(frozen=True)
+class AgentOptions:
+    process: ProcessOptions
+    robot: int
+
+    @property
+    def role(self) -> str:
+        return f"agent/{self.robot}"
+
+
+@dataclass(frozen=True)
+class LeaderOptions:
+    process: ProcessOptions
+    role: str = "leader"
+
+
+@dataclass(frozen=True)
+class RecordingOptions:
+    """Where the monitor's Rerun recording goes: a file (unless disabled) and optionally live."""
+
+    enabled: bool = True  # False: no recording at all (--no-rerun)
+    serve_port: int | None = None  # serve live: gRPC on this port, the web viewer on the next
+    connect_url: str | None = None  # stream to a viewer at this URL
+
+    def __post_init__(self) -> None:
+        if self.serve_port is not None and self.connect_url is not None:
+            raise BadInput("give --rerun-serve or --rerun-connect, not both")
+        if self.serve_port is not None and not 0 < self.serve_port < 65535:
+            raise BadInput(f"--rerun-serve {self.serve_port}: not a port number (1-65534)")
+
+    def argv(self) -> list[str]:
+        """The same options as command-line arguments (for the monitor the launcher spawns)."""
+        out = [] if self.enabled else ["--no-rerun"]
+        if self.serve_port is not None:
+            out += ["--rerun-serve", str(self.serve_port)]
+        if self.connect_url is not None:
+            out += ["--rerun-connect", self.connect_url]
+        return out
+
+
+@dataclass(frozen=True)
+class MonitorOptions:
+    process: ProcessOptions
+    recording: RecordingOptions = field(default_factory=RecordingOptions)
+    rerun_file: Path | None = None  # default: OUT/recording.rrd when the process has an out dir
+    role: str = "monitor"
+
+    @property
+    def recording_path(self) -> Path | None:
+        if not self.recording.enabled:
+            return None
+        if self.rerun_file is not None:
+            return self.rerun_file
+        return Path(self.process.out) / "recording.rrd" if self.process.out is not None else None
+
+
+@dataclass(frozen=True)
+class RunOptions:
+    """``formation run``: the launcher's options (the scenario is loaded before anything starts)."""
+
+    scenario: ScenarioChoice = field(default_factory=ScenarioChoice)
+    out: Path | None = None  # default: runs/<time>-<scenario>-<controller>/
+    clock: str = "wall"
+    namespace: str | None = None  # default: a fresh random one
+    lockstep_timeout_s: float | None = None  # None: the processes' default
+    bridge: tuple[int, ...] = ()  # robots driven by an external bridge
+    port: int | None = None  # the launcher's listen port (None: a free one)
+    recording: RecordingOptions = field(default_factory=RecordingOptions)
+
+    def __post_init__(self) -> None:
+        check_clock(self.clock)
+        if self.lockstep_timeout_s is not None and not self.lockstep_timeout_s > 0:
+            raise BadInput(f"--lockstep-timeout {self.lockstep_timeout_s:g}: must be positive (s)")
+        if self.port is not None and not 0 < self.port < 65536:
+            raise BadInput(f"--port {self.port}: not a port number (1-65535)")
+
+
+@dataclass(frozen=True)
+class StartOptions:
+    """``formation start``: the start barrier alone, for processes started by hand."""
+
+    namespace: str
+    roles: tuple[str, ...]
+    clock: str = "wall"
+    zenoh: ZenohOptions = field(default_factory=ZenohOptions)
+    timeout_s: float = 60.0
+
+    def __post_init__(self) -> None:
+        check_clock(self.clock)
+        if not self.roles:
+            raise BadInput("--roles: give at least one role, e.g. plant,leader,agent/1")

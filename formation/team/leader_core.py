@@ -1,0 +1,45 @@
+"""The leader's on-board computer: drives the leader robot along its reference and shares its
+state and commanded acceleration u_n."""
+
+from __future__ import annotations
+
+from typing import Any
+
+import numpy as np
+
+from ..messages import SharedState, WheelCommand
+from ..reference import leader_acceleration
+from ..robot import head_velocity, torques_for_acceleration
+from ..scenario import Scenario
+from .control_step import ControlStep, idle_step
+from .receiver import Receiver
+
+_ZERO2 = np.zeros(2)
+
+
+class LeaderCore(Receiver):
+    """Drives the leader robot along its reference; shares its state and commanded acceleration u_n."""
+
+    def __init__(self, scenario: Scenario):
+        super().__init__(scenario, scenario.leader.id)
+        self.spec = scenario.leader
+        self.hears: tuple[int, ...] = ()  # the leader follows its reference, not the team
+        self.start = np.array(self.spec.initial_pose[:2])
+
+    def step(self, step: int) -> ControlStep:
+        """One control step at physics step ``step``: follow the reference from the latest sample."""
+        now = step / self.physics_hz
+        self._deliver(now)
+        if self.sample is None:
+            return idle_step(self.robot, step, now)
+        state = self.sample.state
+        z = state[:2].copy()
+        v = head_velocity(state, self.spec.params.head_offset_m)
+        # The reference is a function of time: the leader evaluates it at the sample's instant.
+        u = leader_acceleration(self.sample.t_s, z, v, self.start, self.spec.reference, self.spec.tracking)
+        tau = torques_for_acceleration(state, u, self.spec.params)
+        share = SharedState(self.robot, step, self.sample.t_s, z, v, u, _ZERO2, 0)
+        return ControlStep(WheelCommand(self.robot, step, now, tau), share, u)
+
+    def diagnostics(self) -> dict[str, Any]:
+        return {"out_of_order": self.out_of_order, "links": self.injector.counters()}

@@ -1,0 +1,192 @@
+"""The robots' hardware: dynamics, disturbances, torque limits and the command watchdog.
+
+Knows nothing of graphs or controllers. Commands arrive through :meth:`PlantCore.receive_command`
+(the actuation channel's faults apply there) and are held (zero-order hold) while the physics
+integrates at ``physics_hz``.
+"""
+
+from __future__ import annotations
+
+from typing import Any
+
+import numpy as np
+
+from ..faults import FaultInjector
+from ..messages import SensorSample, WheelCommand
+from ..robot import ParamArrays, rk4_step
+from ..scenario import Scenario
+from .common import EVENTS_KEPT, SIZE_BYTES, add_event
+
+VELOCITY_LOOP_GAIN = 50.0  # rad/s: bandwidth of the emulated motor controller for velocity commands
+_DISTURBANCE_BLOCK = 1024  # physics steps of disturbance drawn at once (per robot)
+
+
+class PlantCore:
+    """Fixed-step physics for some or all robots of a scenario.
+
+    Each robot's disturbance comes from its own generator seeded with (scenario seed, robot id), so
+    a plant emulating a subset of the robots produces the same trajectories for them. Commands go
+    through :meth:`receive_command` (faults of the actuation channel apply there) and are held
+    (zero-order hold); a robot whose last command is older than ``command_timeout_ms`` of simulated
+    time gets zero torques until the next one (the watchdog, the last line of defence).
+    """
+
+    def __init__(self, scenario: Scenario, robots: tuple[int, ...] | None = None):
+        self.scenario = scenario
+        self.robots = tuple(robots) if robots is not None else scenario.robot_ids
+        for r in self.robots:
+            if r not in scenario.robot_ids:
+                raise ValueError(f"robot {r} is not in scenario {scenario.name!r} (robots: {scenario.robot_ids})")
+        params = [scenario.params(r) for r in self.robots]
+        self.params = ParamArrays.stack(params)
+        self.physics_hz = scenario.rates.physics_hz
+        self.h = 1.0 / scenario.rates.physics_hz
+        self.states = np.array([[*scenario.initial_pose(r), 0.0, 0.0] for r in self.robots], dtype=float)
+        self.tau = np.zeros((len(self.robots), 2))
+        self._bounds = np.array([p.disturbance_bound for p in params])
+        self._rngs = [np.random.default_rng([scenario.seed, r]) for r in self.robots]
+        self._block = np.zeros((0, len(self.robots), 3))
+        self._block_pos = 0
+        self.step = 0
+        self._row = {r: k for k, r in enumerate(self.robots)}
+        self._velocity_targets: dict[int, tuple[float, float]] = {}  # row -> (v_mps, omega_radps)
+        self.injector = FaultInjector(scenario.network, scenario.seed)
+        self.watchdog_steps = max(1, int(round(scenario.plant.command_timeout_ms / 1000.0 * scenario.rates.physics_hz)))
+        self.last_command_step = np.zeros(len(self.robots), dtype=np.int64)
+        self.last_applied = np.full(len(self.robots), -1, dtype=np.int64)  # step of the sample answered
+        self.zeroed = np.zeros(len(self.robots), dtype=bool)
+        self.watchdog_trips = {r: 0 for r in self.robots}
+        self.commands_applied = {r: 0 for r in self.robots}
+        self.commands_stale = {r: 0 for r in self.robots}
+        self.events: list[dict[str, Any]] = []
+        self.on_apply = None  # optional callback(robot, command) after a command takes effect
+
+    def _refill(self) -> None:
+        block = np.empty((_DISTURBANCE_BLOCK, len(self.robots), 3))
+        for k, (rng, b) in enumerate(zip(self._rngs, self._bounds)):
+            block[:, k, :] = rng.uniform(-b, b, size=(_DISTURBANCE_BLOCK, 3))
+        self._block, self._block_pos = block, 0
+
+    # ------------------------------------------------------------ commands
+    def receive_command(self, cmd: WheelCommand) -> None:
+        """A command arrived from robot ``cmd.robot``'s controller (it takes effect when delivered)."""
+        if cmd.robot not in self._row:
+            raise ValueError(f"robot {cmd.robot} is not emulated here")
+        if self.injector.null:
+            self._apply(cmd)
+            return
+        self.injector.receive("actuation", cmd.robot, cmd.robot, cmd.t_s, cmd, SIZE_BYTES["actuation"])
+        self._deliver()
+
+    def _deliver(self) -> None:
+        for _, _, cmd in self.injector.due(self.t_s):
+            self._apply(cmd)
+
+    def _apply(self, cmd: WheelCommand) -> None:
+        k = self._row[cmd.robot]
+        if cmd.step <= self.last_applied[k]:
+            self.commands_stale[cmd.robot] += 1  # an older command overtaken by a newer one
+            return
+        self.last_applied[k] = cmd.step
+        if cmd.mode == "velocity":
+            self.set_velocity(cmd.robot, *cmd.velocity)
+        else:
+            self.set_torques(cmd.robot, cmd.tau)
+        self.last_command_step[k] = self.step
+        self.commands_applied[cmd.robot] += 1
+        if self.zeroed[k]:
+            self.zeroed[k] = False
+            add_event(self.events, self.t_s, cmd.robot, "watchdog_clear", f"robot {cmd.robot}: commands resumed")
+        if self.on_apply is not None:
+            self.on_apply(cmd.robot, cmd)
+
+    def set_torques(self, robot: int, tau: np.ndarray) -> np.ndarray:
+        """Hold ``tau`` (N m) on ``robot`` from now on, saturated at its limit; returns what is applied."""
+        k = self._row[robot]
+        self._velocity_targets.pop(k, None)
+        limit = self.params.max_torque_Nm[k]
+        applied = np.array(tau, dtype=float)
+        if limit < np.inf:
+            applied = np.minimum(np.maximum(applied, -limit), limit)
+        self.tau[k] = applied
+        return applied
+
+    def set_velocity(self, robot: int, v_mps: float, omega_radps: float) -> None:
+        """Track body velocities from now on, as a real robot's motor controller would.
+
+        An inner proportional loop at the physics rate (bandwidth ``VELOCITY_LOOP_GAIN`` rad/s)
+        turns the velocity error into wheel torques through Mbar and Bbar (eq. 8).
+        """
+        self._velocity_targets[self._row[robot]] = (float(v_mps), float(omega_radps))
+
+    def _velocity_torques(self) -> None:
+        p = self.params
+        for k, (v_d, w_d) in self._velocity_targets.items():
+            a_v = VELOCITY_LOOP_GAIN * (v_d - self.states[k, 3])
+            a_w = VELOCITY_LOOP_GAIN * (w_d - self.states[k, 4])
+            total = p.wheel_radius_m[k] * p.mass_kg[k] * a_v
+            diff = p.wheel_radius_m[k] * p.yaw_inertia[k] * a_w / p.half_width_m[k]
+            limit = p.max_torque_Nm[k]
+            self.tau[k] = np.minimum(np.maximum([0.5 * (total + diff), 0.5 * (total - diff)], -limit), limit)
+
+    def _watchdog(self) -> None:
+        late = (self.step - self.last_command_step > self.watchdog_steps) & ~self.zeroed
+        if late.any():
+            for k in np.nonzero(late)[0]:
+                r = self.robots[k]
+                if k in self._velocity_targets:
+                    self.set_velocity(r, 0.0, 0.0)  # a velocity-commanded robot brakes to a stop
+                else:
+                    self.set_torques(r, np.zeros(2))
+                self.zeroed[k] = True
+                self.watchdog_trips[r] += 1
+                last_t = self.last_command_step[k] / self.physics_hz
+                age_ms = (self.t_s - last_t) * 1000.0
+                add_event(
+                    self.events,
+                    self.t_s,
+                    r,
+                    "watchdog",
+                    f"watchdog: robot {r} had no command for {age_ms:.0f} ms; torques zeroed",
+                )
+                self.events[-1]["last_command_t_s"] = last_t
+
+    # ------------------------------------------------------------ physics
+    def advance(self, n_steps: int) -> None:
+        """Integrate ``n_steps`` physics steps with the held commands."""
+        for _ in range(n_steps):
+            if self.injector.pending:
+                self._deliver()
+            self._watchdog()
+            if self._velocity_targets:
+                self._velocity_torques()
+            if self._block_pos == self._block.shape[0]:
+                self._refill()
+            delta = self._block[self._block_pos]
+            self._block_pos += 1
+            self.states = rk4_step(self.states, self.tau, delta, self.params, self.h)
+            self.step += 1
+
+    @property
+    def t_s(self) -> float:
+        # step / rate, never step * h: every participant computes instants this way, so the fault
+        # model compares equal times exactly (350 * 0.001 != 350 / 1000 in floating point).
+        return self.step / self.physics_hz
+
+    def diverged(self) -> list[int]:
+        """Robots whose state is no longer finite (a law gone unstable): a run cannot go on with them."""
+        bad = ~np.isfinite(self.states).all(axis=1)
+        return [self.robots[k] for k in np.nonzero(bad)[0]]
+
+    def sample(self, robot: int) -> SensorSample:
+        """The robot's state now, as its sensors report it (exact: no sensor noise is modelled)."""
+        return SensorSample(robot, self.step, self.t_s, self.states[self._row[robot]].copy())
+
+    def diagnostics(self) -> dict[str, Any]:
+        return {
+            "commands_applied": {str(r): n for r, n in self.commands_applied.items()},
+            "commands_stale": {str(r): n for r, n in self.commands_stale.items()},
+            "watchdog_trips": {str(r): n for r, n in self.watchdog_trips.items()},
+            "links": self.injector.counters(),
+            "events": self.events[-EVENTS_KEPT:],
+        }

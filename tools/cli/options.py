@@ -1,0 +1,284 @@
+"""Every command-line option of the processes and of ``formation run``/``start``, defined once, and
+the builders that turn the parsed ``argparse.Namespace`` into the frozen options of
+:mod:`formation.options` (the Namespace goes no further than this module)."""
+
+from __future__ import annotations
+
+import argparse
+from pathlib import Path
+
+from formation.errors import BadInput
+from formation.options import (
+    CLOCKS,
+    LOCKSTEP_TIMEOUT_S,
+    AgentOptions,
+    LeaderOptions,
+    MonitorOptions,
+    PlantOptions,
+    ProcessOptions,
+    RecordingOptions,
+    RunOptions,
+    ScenarioChoice,
+    StartOptions,
+    ZenohOptions,
+)
+
+# ---------------------------------------------------------------- definitions
+
+
+def add_scenario_options(p: argparse.ArgumentParser, default: str = "paper-100hz") -> None:
+    """--scenario, --controller, --duration, --seed and the fault options: every command that runs a team."""
+    from formation.controllers import LAWS
+
+    p.add_argument(
+        "--scenario",
+        default=default,
+        metavar="NAME|FILE",
+        help=f"built-in scenario name (paper, paper-100hz) or a TOML file (default: {default})",
+    )
+    p.add_argument("--controller", default=None, choices=list(LAWS), help="formation law (default: the scenario's)")
+    p.add_argument("--duration", type=float, default=None, metavar="S", help="run length in seconds")
+    p.add_argument("--seed", type=int, default=None, metavar="N", help="seed of the disturbances and faults")
+    add_fault_options(p)
+
+
+def add_fault_options(p: argparse.ArgumentParser) -> None:
+    g = p.add_argument_group("network faults on every inter-robot link (more in the scenario's [network])")
+    g.add_argument("--latency-ms", type=float, default=None, metavar="MS", help="added delay of every share")
+    g.add_argument(
+        "--jitter-ms",
+        type=float,
+        default=None,
+        metavar="MS",
+        help="delay jitter (distribution: the scenario's jitter_distribution, uniform +-MS by default)",
+    )
+    g.add_argument("--loss", type=float, default=None, metavar="P", help="probability a share is lost")
+
+
+def add_zenoh_options(p: argparse.ArgumentParser) -> None:
+    """How a process reaches the others: every process command and ``formation start``."""
+    p.add_argument(
+        "--listen",
+        action="append",
+        default=[],
+        metavar="ENDPOINT",
+        help="Zenoh endpoint to listen on (default tcp/127.0.0.1:0); repeatable",
+    )
+    p.add_argument(
+        "--connect",
+        action="append",
+        default=[],
+        metavar="ENDPOINT",
+        help="Zenoh endpoint to connect to, e.g. tcp/127.0.0.1:7447; repeatable",
+    )
+    p.add_argument(
+        "--zenoh-config",
+        type=Path,
+        default=None,
+        metavar="FILE",
+        help="a Zenoh JSON5 configuration file (replaces the embedded loopback default)",
+    )
+
+
+def add_clock_option(p: argparse.ArgumentParser, default: str = "wall", helptext: str | None = None) -> None:
+    p.add_argument(
+        "--clock",
+        choices=list(CLOCKS),
+        default=default,
+        help=helptext or "wall: paced by the real clock; lockstep: step only when every input arrived",
+    )
+
+
+def add_process_options(p: argparse.ArgumentParser) -> None:
+    """What every process command (plant, agent, leader, monitor) takes."""
+    add_scenario_options(p)
+    p.add_argument("--namespace", default="default", help="run namespace: keys live under formation/<namespace>/")
+    add_clock_option(p)
+    add_zenoh_options(p)
+    p.add_argument("--out", type=Path, default=None, metavar="DIR", help="where to write this process's files")
+    p.add_argument(
+        "--lockstep-timeout",
+        type=float,
+        default=LOCKSTEP_TIMEOUT_S,
+        metavar="S",
+        help=f"lockstep: fail when an input is missing this long (default {LOCKSTEP_TIMEOUT_S:g} s)",
+    )
+
+
+def add_recording_options(p: argparse.ArgumentParser) -> None:
+    """Where the monitor's Rerun recording goes; shared by ``formation monitor`` and ``formation run``."""
+    g = p.add_argument_group("the monitor's Rerun recording (default: DIR/recording.rrd; never a viewer)")
+    g.add_argument("--no-rerun", action="store_true", help="write no recording")
+    g.add_argument(
+        "--rerun-serve",
+        type=int,
+        default=None,
+        metavar="PORT",
+        nargs="?",
+        const=9876,
+        help="also serve the run live on 127.0.0.1: Rerun's gRPC server on PORT (default 9876) and its web "
+        "viewer on PORT+1; the monitor prints the URL to open. The live view ends with the run",
+    )
+    g.add_argument(
+        "--rerun-connect",
+        default=None,
+        metavar="URL",
+        help="also stream to a Rerun viewer at URL (e.g. rerun+http://127.0.0.1:9876/proxy)",
+    )
+
+
+def add_plant_arguments(p: argparse.ArgumentParser) -> None:
+    p.add_argument("--robots", default=None, metavar="IDS", help="comma-separated robot ids to emulate (default: all)")
+    p.add_argument(
+        "--ground-truth",
+        type=Path,
+        default=None,
+        metavar="FILE",
+        help="record the true states at the sensor rate into this .npz file",
+    )
+
+
+def add_agent_arguments(p: argparse.ArgumentParser) -> None:
+    p.add_argument("--robot", type=int, required=True, metavar="ID", help="the follower this agent controls")
+
+
+def add_leader_arguments(p: argparse.ArgumentParser) -> None:
+    """The leader takes only the common process options."""
+
+
+def add_monitor_arguments(p: argparse.ArgumentParser) -> None:
+    p.add_argument(
+        "--rerun-file",
+        type=Path,
+        default=None,
+        metavar="FILE",
+        help="recording file (default: DIR/recording.rrd when --out DIR is given)",
+    )
+    add_recording_options(p)
+
+
+def add_run_arguments(p: argparse.ArgumentParser) -> None:
+    """``formation run``: the launcher's options."""
+    add_scenario_options(p, "paper-100hz")
+    add_clock_option(
+        p, helptext="wall: real time, as on robots (default); lockstep: deterministic, as fast as the CPU allows"
+    )
+    p.add_argument(
+        "--out",
+        type=Path,
+        default=None,
+        metavar="DIR",
+        help="output directory (default: runs/<time>-<scenario>-<controller>/)",
+    )
+    p.add_argument("--namespace", default=None, help="Zenoh key namespace (default: a fresh random one)")
+    p.add_argument(
+        "--lockstep-timeout",
+        type=float,
+        default=None,
+        metavar="S",
+        help="lockstep: a process that waits this long for an input fails, naming it "
+        f"(default {LOCKSTEP_TIMEOUT_S:g} s)",
+    )
+    p.add_argument(
+        "--bridge",
+        default=None,
+        metavar="IDS",
+        help="robots driven by an external bridge (comma-separated ids): the emulator runs the others "
+        "and the run starts when the bridge's token alive/plant/<ids joined by -> appears",
+    )
+    p.add_argument(
+        "--port",
+        type=int,
+        default=None,
+        metavar="PORT",
+        help="the launcher's Zenoh listen port on 127.0.0.1 (default: a free one); others connect to it",
+    )
+    add_recording_options(p)
+
+
+def add_start_arguments(p: argparse.ArgumentParser) -> None:
+    p.add_argument("--namespace", required=True)
+    p.add_argument("--roles", required=True, help="comma-separated, e.g. plant,leader,agent/1,agent/2,monitor")
+    add_clock_option(p)
+    add_zenoh_options(p)
+    p.add_argument("--timeout", type=float, default=60.0, metavar="S", help="give up after S seconds (default 60)")
+
+
+# ---------------------------------------------------------------- builders
+
+
+def robot_ids(text: str, option: str) -> tuple[int, ...]:
+    """``"3,4"`` -> (3, 4); anything else is a BadInput naming the option and the value."""
+    try:
+        ids = tuple(int(x) for x in text.split(","))
+    except ValueError:
+        raise BadInput(f"{option} {text!r}: expected comma-separated robot ids, e.g. 3,4") from None
+    if len(set(ids)) != len(ids):
+        raise BadInput(f"{option} {text!r}: a robot is named twice")
+    return ids
+
+
+def scenario_choice(args: argparse.Namespace) -> ScenarioChoice:
+    return ScenarioChoice(
+        source=args.scenario,
+        controller=getattr(args, "controller", None),
+        duration_s=getattr(args, "duration", None),
+        seed=getattr(args, "seed", None),
+        latency_ms=getattr(args, "latency_ms", None),
+        jitter_ms=getattr(args, "jitter_ms", None),
+        loss=getattr(args, "loss", None),
+    )
+
+
+def zenoh_options(args: argparse.Namespace) -> ZenohOptions:
+    return ZenohOptions(tuple(args.listen), tuple(args.connect), args.zenoh_config)
+
+
+def process_options(args: argparse.Namespace) -> ProcessOptions:
+    return ProcessOptions(
+        scenario=scenario_choice(args),
+        namespace=args.namespace,
+        clock=args.clock,
+        zenoh=zenoh_options(args),
+        out=args.out,
+        lockstep_timeout_s=args.lockstep_timeout,
+    )
+
+
+def recording_options(args: argparse.Namespace) -> RecordingOptions:
+    return RecordingOptions(enabled=not args.no_rerun, serve_port=args.rerun_serve, connect_url=args.rerun_connect)
+
+
+def plant_options(args: argparse.Namespace) -> PlantOptions:
+    robots = robot_ids(args.robots, "--robots") if args.robots else None
+    return PlantOptions(process_options(args), robots, args.ground_truth)
+
+
+def agent_options(args: argparse.Namespace) -> AgentOptions:
+    return AgentOptions(process_options(args), args.robot)
+
+
+def leader_options(args: argparse.Namespace) -> LeaderOptions:
+    return LeaderOptions(process_options(args))
+
+
+def monitor_options(args: argparse.Namespace) -> MonitorOptions:
+    return MonitorOptions(process_options(args), recording_options(args), args.rerun_file)
+
+
+def run_options(args: argparse.Namespace) -> RunOptions:
+    return RunOptions(
+        scenario=scenario_choice(args),
+        out=args.out,
+        clock=args.clock,
+        namespace=args.namespace,
+        lockstep_timeout_s=args.lockstep_timeout,
+        bridge=robot_ids(args.bridge, "--bridge") if args.bridge else (),
+        port=args.port,
+        recording=recording_options(args),
+    )
+
+
+def start_options(args: argparse.Namespace) -> StartOptions:
+    roles = tuple(r.strip() for r in args.roles.split(",") if r.strip())
+    return StartOptions(args.namespace, roles, args.clock, zenoh_options(args), args.timeout)

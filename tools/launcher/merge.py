@@ -1,0 +1,109 @@
+"""A run's results, merged by the launcher once every process is gone: ``metrics.json`` = the
+monitor's metrics + the real-time and network figures of every process's ``diag/<role>.json``.
+When the monitor's results are missing, E(t) and the indices come from the plant's ground truth."""
+
+from __future__ import annotations
+
+import json
+from pathlib import Path
+from typing import TYPE_CHECKING, Any
+
+import numpy as np
+
+from formation.results import RunRecord, finite_or_null
+from formation.scenario import Scenario
+
+if TYPE_CHECKING:
+    from .launcher import Launcher
+
+# the plant's figures that go into metrics.json's "realtime"
+REALTIME_KEYS = (
+    "achieved_sensor_hz",
+    "overruns",
+    "lateness_ms_p50",
+    "lateness_ms_p99",
+    "lateness_ms_max",
+    "loop_latency_ms_p50",
+    "loop_latency_ms_p99",
+    "loop_latency_ms_max",
+    "watchdog_trips",
+    "commands_stale",
+)
+
+
+def metrics_from_ground_truth(out: Path, scenario: Scenario) -> dict[str, Any] | None:
+    """E(t) and the indices from OUT/ground_truth.npz (no control data: that came from the monitor)."""
+    gt_path = Path(out) / "ground_truth.npz"
+    if not gt_path.exists():
+        return None
+    with np.load(gt_path) as gt:
+        order = [list(gt["robot_ids"]).index(r) for r in scenario.robot_ids]
+        record = RunRecord.from_ground_truth(scenario, gt["time"], gt["states"][:, order])
+    m = record.metrics()
+    m["source"] = "ground_truth.npz (the monitor's results are missing)"
+    return m
+
+
+def merge_results(launcher: Launcher, wall_s: float) -> dict[str, Any] | None:
+    """metrics.json = the monitor's metrics + real-time and network figures from every process."""
+    path = launcher.out / "metrics.json"
+    if path.exists() and launcher.monitor_failure is None:
+        metrics = json.loads(path.read_text())
+    else:
+        metrics = metrics_from_ground_truth(launcher.out, launcher.scenario)
+        if metrics is None:
+            launcher.say("no metrics.json: neither the monitor nor the plant wrote results")
+            return None
+        launcher.say("metrics.json computed from the plant's ground truth (the monitor's are missing)")
+    diag = {}
+    for c in launcher.children:
+        f = launcher.out / "diag" / f"{c.name}.json"
+        if f.exists():
+            diag[c.name] = json.loads(f.read_text())
+    plant = diag.get("plant", {})
+    failure = launcher.failure or launcher.monitor_failure
+    metrics["run"] = {
+        "clock": launcher.clock,
+        "namespace": launcher.namespace,
+        "wall_time_s": wall_s,
+        "exit": "failed" if failure else ("interrupted" if launcher.interrupted else "ok"),
+        "failure": failure,
+    }
+    period_ms = 1000.0 / launcher.scenario.rates.sensor_hz
+    # a hiccup is not a verdict: more than 1 % of the samples late by a period, or a p99 lateness of a
+    # whole period, is
+    samples = plant.get("samples_published") or 1
+    kept_up = launcher.clock != "wall" or (
+        (plant.get("overruns") or 0) <= 0.01 * samples and (plant.get("lateness_ms_p99") or 0.0) < period_ms
+    )
+    if not kept_up:
+        launcher.say(
+            f"WARNING: the machine did not keep up with real time (plant overruns {plant.get('overruns')}, "
+            f"lateness p99 {plant.get('lateness_ms_p99') or 0:.1f} ms against a {period_ms:g} ms period): "
+            "this run's numbers say more about the CPU than about the control"
+        )
+    metrics["realtime"] = {k: plant.get(k) for k in REALTIME_KEYS}
+    metrics["realtime"]["kept_up"] = kept_up
+    links = {}
+    for d in diag.values():
+        links.update(d.get("links") or {})
+    agents = {name: d for name, d in diag.items() if name.startswith("agent")}
+    metrics["network"] = {
+        "links": links,  # per receiving link: sent, delivered, dropped, delayed, delay p50/p99
+        "input_age_ms": {name: d.get("input_age_ms") for name, d in agents.items()},
+        "safe_stops": {name: d.get("safe_stops") for name, d in agents.items()},
+        "stale_inputs_used": {name: d.get("stale_used") for name, d in agents.items()},
+        "unused_inputs": {name: d.get("unused_inputs") for name, d in agents.items()},
+        "rejected": {
+            **{name: d.get("rejected", {}) for name, d in diag.items()},
+            "monitor": metrics.get("monitor", {}).get("rejected", {}),
+        },
+        "ticks_skipped": {name: d.get("ticks_skipped") for name, d in diag.items() if "ticks_skipped" in d},
+        "stale_policy": launcher.scenario.agent.stale_policy,
+        "sample_period_s": 1.0 / launcher.scenario.rates.sensor_hz,
+    }
+    metrics["events"] = sorted(
+        (ev for d in diag.values() for ev in (d.get("events") or [])), key=lambda ev: ev.get("t_s", 0.0)
+    )
+    path.write_text(json.dumps(finite_or_null(metrics), indent=2) + "\n")
+    return metrics
