@@ -9,7 +9,7 @@ role (certificate CN)  may put
 ``agent/i``            ``robot/i/cmd``, ``robot/i/share``, ``diag/agent/i``
 ``leader``             ``robot/<leader>/cmd``, ``robot/<leader>/share``, ``diag/leader``
 ``plant``              ``robot/<every id>/sensor``, ``clock``, ``diag/plant``
-``plant/<ids>``        ``robot/<each of ids>/sensor``, ``clock``, ``diag/plant/<ids>``
+``plant/<ids>``        ``robot/<each of ids>/sensor``, ``diag/plant/<ids>``
 ``monitor``            ``diag/monitor`` only
 ``launcher``           ``ctl/start``, ``ctl/stop``, ``diag/launcher``
 =====================  ===================================================================
@@ -98,7 +98,9 @@ def role_puts(role: str, scenario: Scenario, keys: Keys) -> list[str]:
             raise AccessError(f"role {role}: robot {robot} is not a follower of {scenario.source}")
         return [keys.cmd(robot), keys.share(robot), *own]
     if role == "plant" or role.startswith("plant/"):
-        return [*(keys.sensor(r) for r in robots_of_plant(role, scenario)), keys.clock, *own]
+        # the clock belongs to the one plant of every robot (lockstep has exactly one robot side)
+        clock = [keys.clock] if role == "plant" else []
+        return [*(keys.sensor(r) for r in robots_of_plant(role, scenario)), *clock, *own]
     if role == "launcher":
         return [keys.start, keys.stop, *own]
     return own  # the monitor: nothing but its diagnostics

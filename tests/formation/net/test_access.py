@@ -105,7 +105,7 @@ def test_each_role_may_put_only_its_own_keys(paper):
     assert role_puts("agent/3", paper, k) == [k.cmd(3), k.share(3), k.diag("agent/3")]
     assert role_puts("leader", paper, k) == [k.cmd(6), k.share(6), k.diag("leader")]
     assert role_puts("plant", paper, k) == [*(k.sensor(r) for r in range(1, 7)), k.clock, k.diag("plant")]
-    assert role_puts("plant/3-4", paper, k) == [k.sensor(3), k.sensor(4), k.clock, k.diag("plant/3-4")]
+    assert role_puts("plant/3-4", paper, k) == [k.sensor(3), k.sensor(4), k.diag("plant/3-4")]
     assert role_puts("monitor", paper, k) == [k.diag("monitor")]
     assert role_puts("launcher", paper, k) == [k.start, k.stop, k.diag("launcher")]
     assert scenario_roles(paper, bridged=(3, 4))[:2] == ["plant/1-2-5-6", "plant/3-4"]

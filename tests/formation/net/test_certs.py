@@ -117,3 +117,26 @@ def test_cli_errors_are_one_line_and_keys_are_never_printed(tmp_path, capsys):
         err = capsys.readouterr().err.strip()
         assert err.startswith("formation certs: ") and message in err and "\n" not in err, err
     assert not (tmp_path / "n").exists()
+
+
+def test_cli_writes_a_private_zenoh_config_per_role(tmp_path, capsys):
+    import json
+
+    d = tmp_path / "certs"
+    argv = ["certs", "--out", str(d), "--scenario", "paper", "--configs", "router", "--namespace", "lab"]
+    assert _run_cli([*argv, "--endpoint", "tls/hub.lab:7447", "--host", "hub.lab"]) == 0
+    capsys.readouterr()
+    files = sorted(p.name for p in (d / "zenoh").iterdir())
+    assert files == sorted(
+        ["router.json5", "plant.json5", "leader.json5", "monitor.json5", "launcher.json5"]
+        + [f"agent-{i}.json5" for i in range(1, 6)]
+    )
+    assert all(stat.S_IMODE(p.stat().st_mode) == 0o600 for p in (d / "zenoh").iterdir())
+    router = json.loads((d / "zenoh" / "router.json5").read_text())
+    agent = json.loads((d / "zenoh" / "agent-3.json5").read_text())
+    assert router["mode"] == "router" and router["access_control"]["default_permission"] == "deny"
+    assert agent["mode"] == "client" and agent["connect"]["endpoints"] == ["tls/hub.lab:7447"]
+    assert agent["transport"]["link"]["tls"]["connect_certificate"] == str((d / "agent-3.pem").resolve())
+    assert _run_cli(["certs", "--out", str(tmp_path / "n"), "--scenario", "paper", "--configs", "peer"]) == 2
+    assert "--configs peer needs --scenario, --namespace and --endpoint" in capsys.readouterr().err
+    assert not (tmp_path / "n").exists()
