@@ -16,6 +16,7 @@ import math
 import numpy as np
 
 PAPER_SAMPLE_S = 1e-3  # Table 1 sums over samples 1 ms apart
+INDICES = ("RMSE", "ISE", "ITSE", "ITAE", "IAE")  # Table 1's indices, in its order
 
 # Table 1 of the paper, for side-by-side output.
 PAPER_TABLE1 = {

@@ -1,0 +1,99 @@
+"""The monitor without Zenoh: arrivals assembled into ground-truth and control rows of a RunRecord."""
+
+from __future__ import annotations
+
+from types import SimpleNamespace
+
+import numpy as np
+import pytest
+
+from formation import scenario as scenario_mod
+from formation.faults import link_name
+from formation.net.inbox import Kind
+from formation.results import RunRecord
+from formation.tools.monitor.monitor import Monitor
+from tests.fakes import FakeShell, arrival
+
+
+@pytest.fixture(scope="module")
+def s():
+    return scenario_mod.load("paper-100hz").with_overrides(duration_s=0.02)  # two ticks
+
+
+def _sensor(r, step, x):
+    return arrival(Kind.SENSOR, {"robot": r, "step": step, "t_s": step / 1000, "state": [x, 0.5, 0.0, 0.0, 0.0]})
+
+
+def _cmd(r, step):
+    return arrival(
+        Kind.CMD, {"robot": r, "step": step, "t_s": step / 1000, "mode": "torque", "tau": [r, -r], "u": [r, 0.0]}
+    )
+
+
+def _share(r, step):
+    z = [0.0, 0.0]
+    fields = {
+        "robot": r,
+        "step": step,
+        "t_s": step / 1000,
+        "z": z,
+        "vel": z,
+        "u": z,
+        "S": [r, r],
+        "rho": [0.5, r],
+        "hops": 1,
+    }
+    return arrival(Kind.SHARE, fields)
+
+
+def test_complete_instants_become_rows_and_the_record_is_written(s, tmp_path):
+    shell = FakeShell(s, "monitor")
+    mon = Monitor(shell)
+    ids = s.robot_ids
+    followers = [f.id for f in s.followers]
+    mon._take([_sensor(r, 0, 0.1 * r) for r in ids[:-1]])  # one sample missing: no row yet
+    assert len(mon.record.t) == 0
+    mon._take([_sensor(ids[-1], 0, 0.6), *(_sensor(r, 10, 0.2 * r) for r in ids)])
+    assert mon.record.t == [0.0, 0.01] and mon.complete
+    mon._take([_cmd(r, 0) for r in ids])  # a share tick: waits for the followers' shares too
+    assert mon.record.t_control == []
+    mon._take([_share(r, 0) for r in followers] + [_cmd(r, 10) for r in ids])
+    assert mon.record.t_control == [0.0]  # share_hz = control_hz: tick 1 waits for its shares too
+    mon._take([_share(r, 10) for r in followers])
+    assert mon.record.t_control == [0.0, 0.01]
+    m = mon.finish(tmp_path)
+    assert m["samples"] == 2 and (tmp_path / "metrics.json").exists()
+    rec = mon.record
+    ref = RunRecord.empty(s)
+    for t, states in zip(rec.t, rec.states):
+        ref.add_ground_truth(t, states)
+    np.testing.assert_array_equal(rec.errors, np.array(ref.errors))
+    np.testing.assert_array_equal(rec.torques[0][:, 0], np.array(ids, float))
+    np.testing.assert_array_equal(rec.S[0][:, 0], np.array(followers, float))
+    assert m["monitor"]["incomplete_samples"] == 0 and m["monitor"]["rejected"] == {}
+
+
+def test_an_unknown_robot_or_a_step_outside_the_run_is_counted(s):
+    shell = FakeShell(s, "monitor")
+    mon = Monitor(shell)
+    mon._take([_sensor(42, 0, 0.0), _sensor(1, 10**6, 0.0)])
+    assert shell.bus.rejected == {"unknown_robot": 1, "implausible_step": 1}
+    assert mon.samples == {}
+
+
+def test_link_health_reads_each_graph_link_of_an_agents_diagnostics(s):
+    logged = []
+    recorder = SimpleNamespace(log_links=lambda t, health, latency, loss: logged.append((health, latency, loss)))
+    mon = Monitor(FakeShell(s, "monitor"), recorder)
+    robot = 2
+    hears = tuple(s.follower(robot).hears)
+    links = {link_name("share", j, robot): {"sent": 10, "delivered": 10, "delay_p50_ms": 1.0} for j in hears}
+    links[link_name("share", hears[0], robot)] = {"sent": 10, "delivered": 0, "delay_p50_ms": 0.0}
+    links[link_name("sensor", robot, robot)] = {"sent": 10, "delivered": 0}  # not a share link: ignored
+    mon._link_health(robot, links, 0.5)
+    ((health, latency, loss),) = logged
+    assert set(health) == {(j, robot) for j in hears}
+    assert health[(hears[0], robot)] == "lost" and loss[(hears[0], robot)] == 1.0
+    assert all(health[(j, robot)] == "fresh" for j in hears[1:])
+    mon._link_health(robot, links, 1.5)  # no new messages since: nothing lost in this period
+    assert all(v == 0.0 for v in logged[-1][2].values())
