@@ -46,6 +46,22 @@ def _printable_keys(table: Any, known: tuple[str, ...], where: str) -> None:
                 raise ScenarioError(f"{where}: unknown key {k!r} (known keys: {', '.join(sorted(known))})")
 
 
+_TOML_INT = (-(2**63), 2**63 - 1)  # TOML integers are 64-bit; tomllib reads larger ones as Python ints
+
+
+def _check_integers(value: Any, where: str, key: str) -> None:
+    """Refuse integers beyond TOML's range anywhere in ``value`` (as a float they would overflow)."""
+    if isinstance(value, int) and not isinstance(value, bool) and not _TOML_INT[0] <= value <= _TOML_INT[1]:
+        fail(where, key, value, "an integer beyond TOML's 64-bit range")
+    if isinstance(value, dict):
+        for k, v in value.items():
+            name = k if isinstance(k, str) and k.isprintable() else repr(k)  # one line whatever the key
+            _check_integers(v, f"{where}.{key}" if key else where, name)
+    elif isinstance(value, list):
+        for k, v in enumerate(value):
+            _check_integers(v, where, f"{key}[{k}]")
+
+
 def _read_channel(table: dict, where: str) -> str:
     channel = coerce(str, table["channel"], where, "channel")
     require(channel in CHANNELS, where, "channel", channel, f"unknown channel (known: {', '.join(CHANNELS)})")
@@ -139,6 +155,7 @@ def parse_network(table: dict, where: str, robot_ids: tuple[int, ...]) -> Networ
     do not exist and empty outage windows raise :class:`~formation.config.ScenarioError` naming key and value.
     """
     _check_keys(table, (*CHANNELS, "links", "outages"), where)
+    _check_integers(table, where, "")
     defaults = {}
     for c in CHANNELS:
         _printable_keys(table.get(c, {}), SPEC_FIELDS, f"{where}.{c}")  # the rest as from_table checks
