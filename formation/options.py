@@ -1,5 +1,5 @@
 """Typed, frozen options of every process and command, built by the CLI (``formation.tools.cli``)
-from its command line, or by hand (``formation.api``, tests). No argparse here: these classes are
+from its command line, or by hand (``formation.api``, tests). no command-line parsing here: these classes are
 what travels into the processes and loops.
 """
 
