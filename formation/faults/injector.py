@@ -65,6 +65,7 @@ class FaultInjector:
         self.queue_limit = queue_limit
         self.future_tolerance_s = future_tolerance_s
         self.clock_s = -math.inf  # the receiver's latest known time, s (-inf: not known yet)
+        self._latest_send_s = math.inf  # the latest plausible send time, s: clock + tolerance once known
         self._links: dict[Link, LinkFaults] = {}
         self._queued: dict[Link, int] = {}  # per link: admitted, not yet handed over
         self._queue: list[tuple[float, int, Link, Any]] = []  # (delivery s, admission no., link, message)
@@ -100,33 +101,35 @@ class FaultInjector:
         """Admit ``message`` sent at ``t_send_s`` (simulated s) and queue it; returns its delivery times, s
         (empty: dropped or refused). ``now_s``: the receiver's present, s, if it knows it (see the module
         docstring); otherwise the time of the latest :meth:`due` call stands for it."""
-        lf = self.link(channel, sender, receiver)
-        if now_s is not None and now_s > self.clock_s:
-            self.clock_s = now_s
-        if not self._plausible(t_send_s):
+        key = (channel, sender, receiver)
+        lf = self._links.get(key)
+        if lf is None:
+            lf = self.link(channel, sender, receiver)
+        if now_s is not None:
+            self._advance_clock(now_s)
+        # one chained test refuses NaN, +-inf and times beyond the clock plus the tolerance
+        if not (-math.inf < t_send_s < math.inf and t_send_s <= self._latest_send_s):
             lf.refuse("dropped_future")
             return []
-        key = lf.link
-        if self._queued[key] >= self.queue_limit:
+        queued = self._queued[key]
+        if queued >= self.queue_limit:
             lf.refuse("dropped_queue_full")
             return []
         times = lf.admit(t_send_s, size_bytes)
         for t in times:
             heapq.heappush(self._queue, (t, next(self._order), key, message))
-        self._queued[key] += len(times)
+        self._queued[key] = queued + len(times)
         return times
 
-    def _plausible(self, t_send_s: float) -> bool:
-        """A finite send time no further ahead of the receiver's clock than the tolerance (any finite
-        time while the clock is not known)."""
-        if not math.isfinite(t_send_s):
-            return False
-        return self.clock_s == -math.inf or t_send_s <= self.clock_s + self.future_tolerance_s
+    def _advance_clock(self, now_s: float) -> None:
+        if now_s > self.clock_s:  # the clock never goes back (and a NaN does not move it)
+            self.clock_s = now_s
+            self._latest_send_s = now_s + self.future_tolerance_s
 
     def due(self, now_s: float) -> list[tuple[str, int, Any]]:
         """Pop every queued message delivered by ``now_s`` (s): (channel, sender, message), in delivery order."""
         if now_s > self.clock_s:
-            self.clock_s = now_s
+            self._advance_clock(now_s)
         out = []
         q = self._queue
         # a tolerance far below one physics step: a delay of a whole number of periods is due at that
