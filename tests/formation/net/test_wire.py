@@ -16,7 +16,7 @@ from formation.net.wire import Reason, WireError
 from formation.net.wire_schema import ENVELOPE, HOT_TYPES, MESSAGES, Field
 
 TYPES = tuple(MESSAGES)
-PROPERTY = settings(max_examples=300, deadline=None, suppress_health_check=[HealthCheck.too_slow])
+PROPERTY = settings(max_examples=300, deadline=None, database=None, suppress_health_check=[HealthCheck.too_slow])
 
 
 def good(msg_type: str, version: int = 2, **changes) -> dict:
@@ -268,6 +268,9 @@ def test_bytes_are_those_of_the_version_1_encoder_and_both_decoders_read_them_al
 # ---------------------------------------------------------------- property-based
 
 
+MSGPACK_INT = st.integers(-(2**63), 2**64 - 1)  # what msgpack can carry
+
+
 def _value(f: Field):
     if f.kind == "int":
         return st.integers(int(f.lo), int(f.hi))
@@ -278,7 +281,7 @@ def _value(f: Field):
     if f.kind == "strs":
         return st.lists(st.text(max_size=8), max_size=4)
     if f.kind == "map":
-        return st.dictionaries(st.text(max_size=6), st.integers() | st.floats(allow_nan=False), max_size=3)
+        return st.dictionaries(st.text(max_size=6), MSGPACK_INT | st.floats(allow_nan=False), max_size=3)
     return st.tuples(*(st.floats(lo, hi, allow_nan=False) for lo, hi in f.element_ranges())).map(list)
 
 
@@ -305,12 +308,7 @@ def valid_bodies(draw, msg_type=None):
 
 
 ANY_VALUE = st.recursive(
-    st.none()
-    | st.booleans()
-    | st.integers(-(2**64) + 1, 2**64 - 1)
-    | st.floats()
-    | st.text(max_size=6)
-    | st.binary(max_size=6),
+    st.none() | st.booleans() | MSGPACK_INT | st.floats() | st.text(max_size=6) | st.binary(max_size=6),
     lambda inner: st.lists(inner, max_size=6) | st.dictionaries(st.text(max_size=4), inner, max_size=4),
     max_leaves=12,
 )
