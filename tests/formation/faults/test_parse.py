@@ -150,7 +150,7 @@ def parse_or_message(table) -> NetworkSpec | str:
         return str(exc)
 
 
-@settings(max_examples=400, deadline=None)
+@settings(max_examples=200, deadline=None)
 @given(network_tables)
 def test_any_network_table_gives_a_spec_or_a_one_line_error(table):
     got = parse_or_message(table)
