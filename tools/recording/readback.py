@@ -92,9 +92,14 @@ def timelines(path: Path, entity: str) -> set[str]:
     return {name for c in chunks if c.entity_path == ent for name in c.timeline_names}
 
 
-def chunk_count(path: Path) -> int:
-    """Number of chunks in the file (the viewer's cost to assemble a view grows with it)."""
-    return sum(1 for _ in rr.chunk.RrdReader(Path(path)).stream())
+def chunk_count(path: Path, entity: str | None = None) -> int:
+    """Number of chunks in the file, or of temporal chunks at ``entity`` (the viewer's cost to
+    assemble a view grows with them)."""
+    chunks = rr.chunk.RrdReader(Path(path)).stream()
+    if entity is None:
+        return sum(1 for _ in chunks)
+    ent = _entity(entity)
+    return sum(1 for c in chunks.filter(content=ent, is_static=False) if c.entity_path == ent)
 
 
 def blueprint_timeline(path: Path) -> str | None:
