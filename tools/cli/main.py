@@ -138,7 +138,7 @@ def _cmd_bench(args: argparse.Namespace) -> int:
 # Commands defined in their own module under formation.tools.cli.commands: each module has
 # ``register(sub) -> dict[str, handler]`` that adds its subparsers (heavy imports inside handlers,
 # so that ``formation --help`` stays fast).
-COMMAND_MODULES: tuple[str, ...] = ("router", "certs", "analysis", "docs", "tune")
+COMMAND_MODULES: tuple[str, ...] = ("router", "certs", "analysis", "docs", "ros2", "tune")
 
 
 def build_parser() -> argparse.ArgumentParser:
