@@ -1,0 +1,170 @@
+"""``formation ros2-fake-robot``: ROS-free TurtleBot3 Burgers on the ROS 2 side (rmw_zenoh layout)."""
+
+from __future__ import annotations
+
+import argparse
+import math
+import os
+import sys
+from collections.abc import Callable
+from pathlib import Path
+
+PROG = "formation ros2-fake-robot"
+
+
+class OptionError(ValueError):
+    """A bad command-line value; the message names the option and the value."""
+
+
+def parse_robots(text: str) -> tuple[int, ...]:
+    try:
+        ids = tuple(int(x) for x in text.split(",") if x.strip())
+    except ValueError:
+        raise OptionError(f"--robots {text!r}: expected comma-separated robot ids, e.g. 3,4") from None
+    if not ids or any(i < 0 for i in ids) or len(set(ids)) != len(ids):
+        raise OptionError(f"--robots {text!r}: expected distinct non-negative robot ids, e.g. 3,4")
+    return ids
+
+
+def parse_initial_poses(text: str, robots: tuple[int, ...]) -> dict[int, tuple[float, float, float]]:
+    """``"3:1,2,1.5708;4:0,0,0"`` -> {3: (1, 2, 1.5708), 4: (0, 0, 0)} (x m, y m, heading rad)."""
+    poses: dict[int, tuple[float, float, float]] = {}
+    for item in (p for p in text.split(";") if p.strip()):
+        rid_text, _, rest = item.partition(":")
+        try:
+            rid = int(rid_text)
+            values = tuple(float(v) for v in rest.split(","))
+        except ValueError:
+            raise OptionError(f"--initial-poses {item!r}: expected ID:X,Y,THETA") from None
+        if len(values) != 3 or not all(math.isfinite(v) for v in values):
+            raise OptionError(f"--initial-poses {item!r}: expected ID:X,Y,THETA with finite numbers")
+        if rid not in robots:
+            raise OptionError(f"--initial-poses: robot {rid} is not in --robots {','.join(map(str, robots))}")
+        poses[rid] = values  # type: ignore[assignment]
+    return poses
+
+
+def _positive(name: str, value: float) -> float:
+    if not (math.isfinite(value) and value > 0):
+        raise OptionError(f"{name} {value:g}: expected a positive number")
+    return value
+
+
+def build_options(args: argparse.Namespace):
+    from formation.plant.ros2 import burger, rmw
+    from formation.plant.ros2.fake_robot import FakeRobotOptions
+
+    robots = parse_robots(args.robots)
+    if not 0 <= args.ros_domain <= 232:
+        raise OptionError(f"--ros-domain {args.ros_domain}: expected 0..232")
+    pattern = args.ros_namespace_pattern
+    namespaces = {}
+    for rid in robots:
+        try:
+            namespaces[rid] = rmw.normalize_namespace(pattern.format(id=rid))
+        except (KeyError, IndexError, ValueError) as exc:
+            raise OptionError(f"--ros-namespace-pattern {pattern!r}: {exc} (use {{id}} for the robot id)") from None
+    if len(set(namespaces.values())) != len(robots):
+        raise OptionError(f"--ros-namespace-pattern {pattern!r}: robots would share a namespace (use {{id}})")
+    if args.zenoh_config is not None and not args.zenoh_config.is_file():
+        raise OptionError(f"--zenoh-config {args.zenoh_config}: no such file")
+    if args.diag is not None and not args.diag.parent.is_dir():
+        raise OptionError(f"--diag {args.diag}: directory {args.diag.parent} does not exist")
+    try:
+        rmw.fully_qualified_name("/", args.mocap_topic)
+    except rmw.Ros2NameError as exc:
+        raise OptionError(f"--mocap-topic: {exc}") from None
+    limits = burger.BaseLimits(tau_s=_positive("--speed-loop-tau", args.speed_loop_tau))
+    return FakeRobotOptions(
+        robots=robots,
+        domain_id=args.ros_domain,
+        namespace_pattern=pattern,
+        twist=args.twist,
+        connect=tuple(args.connect),
+        listen=tuple(args.listen) if args.listen else None,
+        zenoh_config=args.zenoh_config,
+        initial_poses=parse_initial_poses(args.initial_poses or "", robots),
+        cmd_timeout_s=_positive("--cmd-timeout", args.cmd_timeout),
+        physics_hz=_positive("--physics-hz", args.physics_hz),
+        odom_hz=_positive("--odom-hz", args.odom_hz),
+        mocap_topic=args.mocap_topic,
+        diag=args.diag,
+        limits=limits,
+    )
+
+
+def _cmd_fake_robot(args: argparse.Namespace) -> int:
+    try:
+        opts = build_options(args)
+    except OptionError as exc:
+        print(f"{PROG}: {exc}", file=sys.stderr)
+        return 2
+    except ImportError as exc:
+        print(f"{PROG}: {exc} (install the ros2 extra: pip install 'formation-hil[ros2]')", file=sys.stderr)
+        return 2
+    from formation.plant.ros2.fake_robot import run
+    from formation.plant.ros2.session import SessionError
+
+    try:
+        return run(opts)
+    except SessionError as exc:
+        print(f"{PROG}: {exc}", file=sys.stderr)
+        return 1
+
+
+def register(sub) -> dict[str, Callable[[argparse.Namespace], int]]:
+    p = sub.add_parser(
+        "ros2-fake-robot",
+        help="ROS-free TurtleBot3 Burgers speaking ROS 2 over rmw_zenoh (cmd_vel in, odom out), to rehearse",
+        description="Run fake TurtleBot3 Burgers in one process: per robot a node turtlebot3_node in the robot's "
+        "namespace that subscribes cmd_vel, runs the Burger's speed loop and limits, publishes odom at 30 Hz "
+        "in its own odom frame, and brakes when cmd_vel is silent. Keys, attachments and liveliness "
+        "tokens follow rmw_zenoh (Jazzy 0.2.5); see docs/ros2.md. Ends on SIGINT/SIGTERM.",
+    )
+    p.add_argument("--robots", required=True, metavar="IDS", help="comma-separated robot ids, e.g. 3,4")
+    p.add_argument(
+        "--ros-domain",
+        type=int,
+        default=int(os.environ.get("ROS_DOMAIN_ID", "0") or 0),
+        metavar="N",
+        help="ROS domain id (default: $ROS_DOMAIN_ID or 0)",
+    )
+    p.add_argument("--ros-namespace-pattern", default="robot{id}", metavar="PATTERN", help="default robot{id}")
+    p.add_argument("--twist", choices=["plain", "stamped"], default="plain", help="cmd_vel type: Twist or TwistStamped")
+    p.add_argument(
+        "--connect",
+        action="append",
+        default=[],
+        metavar="ENDPOINT",
+        help="Zenoh endpoint to connect to, e.g. tcp/127.0.0.1:7447 for a ROS 2 rmw_zenohd router (repeatable)",
+    )
+    p.add_argument(
+        "--listen", action="append", default=[], metavar="ENDPOINT", help="listen here (default tcp/127.0.0.1:0)"
+    )
+    p.add_argument("--zenoh-config", type=Path, default=None, metavar="FILE", help="a Zenoh JSON5 config instead")
+    p.add_argument(
+        "--initial-poses",
+        default=None,
+        metavar="ID:X,Y,TH;...",
+        help="world poses at power-on (m, m, rad): the robots then also publish their true world pose "
+        "(PoseStamped, frame world) on --mocap-topic, as motion capture would",
+    )
+    p.add_argument("--mocap-topic", default="mocap_pose", metavar="NAME", help="default mocap_pose (in the namespace)")
+    p.add_argument("--cmd-timeout", type=float, default=0.5, metavar="S", help="brake after S s without cmd_vel")
+    p.add_argument("--odom-hz", type=float, default=30.0, metavar="HZ")
+    p.add_argument("--physics-hz", type=float, default=200.0, metavar="HZ")
+    p.add_argument("--speed-loop-tau", type=float, default=0.05, metavar="S", help="wheel-speed loop time constant")
+    p.add_argument("--diag", type=Path, default=None, metavar="FILE", help="write counters as JSON here (every 1 s)")
+    return {"ros2-fake-robot": _cmd_fake_robot}
+
+
+def main(argv: list[str] | None = None) -> int:
+    """Run these commands without the rest of the CLI: ``python -m formation.tools.cli.commands.ros2 ...``."""
+    parser = argparse.ArgumentParser(prog="formation")
+    handlers = register(parser.add_subparsers(dest="command", required=True, metavar="COMMAND"))
+    args = parser.parse_args(argv)
+    return handlers[args.command](args)
+
+
+if __name__ == "__main__":
+    sys.exit(main())
