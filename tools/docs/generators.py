@@ -74,6 +74,12 @@ def _mean_sd(values: list[float], digits: int = 3) -> str:
     return f"{v.mean():.{digits}f} ± {v.std(ddof=1):.{digits}f}" if v.size > 1 else f"{v.mean():.{digits}f}"
 
 
+def _prefetch(settings: list[dict[str, Any]], laws: tuple[str, ...] = LAWS) -> None:
+    """Run every (law, seed, setting) of a table at once (one pool), before it is formatted."""
+    spec = _spec()
+    run_points([_point(c, s, **f) for f in settings for c in laws for s in spec.seeds])
+
+
 def _over_seeds(key: str, *, controller: str, outage: bool = False, **faults: float) -> list[float]:
     spec = _spec()
     res = run_points([_point(controller, s, outage, **faults) for s in spec.seeds])
@@ -93,8 +99,10 @@ def _seed_note() -> str:
 @table("experiments-delay", slow=True)
 def experiments_delay() -> str:
     """RMSE against the delay on every share link, per law (sweep points)."""
+    delays = (0.0, 20.0, 40.0, 80.0)
+    _prefetch([{"delay_ms": d, "loss": 0.0} for d in delays])
     lines = ["| delay on every link | SOCA | DSMC | ADFOFTSMC |", "|---|---|---|---|"]
-    for delay in (0.0, 20.0, 40.0, 80.0):
+    for delay in delays:
         cells = [_mean_sd(_over_seeds("RMSE", controller=c, delay_ms=delay, loss=0.0)) for c in LAWS]
         lines.append(f"| {delay:g} ms | " + " | ".join(cells) + " |")
     return "\n".join([*lines, "", _seed_note()])
@@ -102,11 +110,15 @@ def experiments_delay() -> str:
 
 @table("experiments-loss", slow=True)
 def experiments_loss() -> str:
-    """RMSE and ADFOFTSMC's final E against Bernoulli loss on every share link."""
-    lines = ["| loss on every link | SOCA | DSMC | ADFOFTSMC | ADFOFTSMC final E (m) |", "|---|---|---|---|---|"]
-    for loss in (0.0, 0.2, 0.4, 0.6):
+    """RMSE and final E of every law against Bernoulli loss on every share link."""
+    losses = (0.0, 0.2, 0.4, 0.6)
+    _prefetch([{"delay_ms": 0.0, "loss": x} for x in losses])
+    head = "| loss on every link | " + " | ".join(f"{LAW_TITLES[c]} RMSE" for c in LAWS)
+    head += " | " + " | ".join(f"{LAW_TITLES[c]} final E (m)" for c in LAWS) + " |"
+    lines = [head, "|---" * (1 + 2 * len(LAWS)) + "|"]
+    for loss in losses:
         cells = [_mean_sd(_over_seeds("RMSE", controller=c, delay_ms=0.0, loss=loss)) for c in LAWS]
-        cells.append(_mean_sd(_over_seeds("final_E", controller="adfoftsmc", delay_ms=0.0, loss=loss)))
+        cells += [_mean_sd(_over_seeds("final_E", controller=c, delay_ms=0.0, loss=loss)) for c in LAWS]
         lines.append(f"| {loss:g} | " + " | ".join(cells) + " |")
     return "\n".join([*lines, "", _seed_note()])
 
@@ -116,6 +128,7 @@ def experiments_burst() -> str:
     """Gilbert-Elliott burst loss: RMSE and final E of every law per (p, r)."""
     spec = _spec()
     grid = next(g for g in spec.grids if "ge_p" in g)
+    _prefetch([{"ge_p": p, "ge_r": r} for p in grid["ge_p"] for r in grid["ge_r"]])
     head = "| p | r | mean loss | mean burst | " + " | ".join(f"{LAW_TITLES[c]} RMSE" for c in LAWS)
     head += " | " + " | ".join(f"{LAW_TITLES[c]} final E (m)" for c in LAWS) + " |"
     lines = [head, "|---" * (4 + 2 * len(LAWS)) + "|"]
@@ -143,6 +156,7 @@ def experiments_outage() -> str:
         f"| law | peak E in the window (m) | E at {end + 2:g} s (m) | E at {end + 3:g} s (m) | final E (m) |",
         "|---|---|---|---|---|",
     ]
+    run_points([_point(c, s, outage=True) for c in LAWS for s in spec.seeds])
     for c in LAWS:
         res = run_points([_point(c, s, outage=True) for s in spec.seeds])
 
@@ -164,6 +178,7 @@ def experiments_outage_events() -> str:
     spec = _spec()
     seed = spec.seeds[0]
     lines = ["| law | safe stops | first stop | last stop | first resume | last resume |", "|---|---|---|---|---|---|"]
+    run_points([_point(c, seed, outage=True) for c in LAWS])
     for c in LAWS:
         (res,) = run_points([_point(c, seed, outage=True)])
         stops = [e["t_s"] for e in res["events"] if e["kind"] == "safe_stop"]

@@ -27,7 +27,7 @@ from collections.abc import Callable, Iterable
 from dataclasses import dataclass
 from pathlib import Path
 
-MARKER = re.compile(r"<!-- (/?)table:([A-Za-z0-9_.-]+) -->")
+MARKER = re.compile(r"<!-- (/?)table:([A-Za-z0-9][A-Za-z0-9_.-]*) -->")
 
 
 class DocsTableError(ValueError):
