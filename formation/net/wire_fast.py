@@ -5,6 +5,10 @@ they accept exactly what :func:`formation.net.wire.decode_reference` accepts; th
 check that on random and mutated messages. A message msgspec refuses is handed back (``None``) so
 that the reference decoder names the reason: rejections cost the reference's time, valid messages
 msgspec's. The bytes on the wire are the same either way: msgspec only reads msgpack here.
+
+One known difference, on payloads no sender produces: an unknown field holding a map whose keys
+are themselves maps or lists is skipped by msgspec (the contract: unknown fields are ignored) but
+makes msgpack's unpacker, hence the reference decoder, fail (``garbage``).
 """
 
 from __future__ import annotations
