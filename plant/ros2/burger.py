@@ -33,6 +33,8 @@ class BaseLimits:
 
 
 BURGER = BaseLimits()
+DEADBAND_MPS = 1e-3
+DEADBAND_RADPS = 1e-3
 
 
 @dataclass
@@ -68,7 +70,8 @@ def speed_loop_step(v: float, omega: float, v_sp: float, omega_sp: float, dt: fl
     """One step of the first-order loop toward already clipped set-points, with acceleration limits.
 
     The lag is integrated exactly over ``dt`` (so a large ``dt`` never overshoots), then the change is
-    limited to ``max_accel * dt`` and ``max_yaw_accel * dt``. Returns the new (v, omega)."""
+    limited to ``max_accel * dt`` and ``max_yaw_accel * dt``; within the deadband (1 mm/s, 1 mrad/s)
+    of the set-point the speed snaps to it. Returns the new (v, omega)."""
     k = 1.0 - math.exp(-dt / lim.tau_s) if lim.tau_s > 0 else 1.0
     dv = (v_sp - v) * k
     dw = (omega_sp - omega) * k
@@ -76,7 +79,13 @@ def speed_loop_step(v: float, omega: float, v_sp: float, omega_sp: float, dt: fl
     dw_max = lim.max_yaw_accel_radps2 * dt
     dv = min(max(dv, -dv_max), dv_max)
     dw = min(max(dw, -dw_max), dw_max)
-    return v + dv, omega + dw
+    v1, w1 = v + dv, omega + dw
+    # A wheel controller's deadband: within it the wheel sits at its set-point (a stop is a stop).
+    if abs(v_sp - v1) < DEADBAND_MPS:
+        v1 = v_sp
+    if abs(omega_sp - w1) < DEADBAND_RADPS:
+        w1 = omega_sp
+    return v1, w1
 
 
 def integrate_pose(s: BaseState, v: float, omega: float, dt: float) -> None:
