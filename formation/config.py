@@ -24,7 +24,10 @@ class ScenarioError(ValueError):
 
 def fail(where: str, key: str, value: Any, problem: str) -> typing.NoReturn:
     """Raise a ScenarioError naming the place (``file: section``), the key and the value."""
-    # "file.toml: section.key", or "file.toml: key" for a top-level key
+    # "file.toml: section.key", or "file.toml: key" for a top-level key; a key that does not print
+    # on one line (a quoted key with a newline, say) is shown as its repr, so the message stays one line
+    if key and not key.isprintable():
+        key = repr(key)
     path = (f"{where}.{key}" if ":" in where else f"{where}: {key}") if key else where
     raise ScenarioError(f"{path} = {value!r}: {problem}")
 
@@ -62,7 +65,10 @@ def coerce(tp: Any, value: Any, where: str, key: str) -> Any:
     if tp is float:
         if isinstance(value, bool) or not isinstance(value, (int, float)):
             fail(where, key, value, "expected a number")
-        value = float(value)
+        try:
+            value = float(value)
+        except OverflowError:
+            fail(where, key, value, "too large for a number")
         if math.isnan(value):
             fail(where, key, value, "NaN is not a valid value")
         return value
