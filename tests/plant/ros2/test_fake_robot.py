@@ -20,8 +20,14 @@ from formation.tools.cli.commands import ros2 as ros2_cli
 from tests.plant.ros2.fake_robot_proc import FakeRobotProc
 
 B = burger.BURGER
-TWIST_KEY_3 = "0/robot3/cmd_vel/geometry_msgs::msg::dds_::Twist_/RIHS01_9c45bf16fe0983d80e3cfe750d6835843d265a9a6c46bd2e609fcddde6fb8d2a"
-ODOM_KEY_3 = "0/robot3/odom/nav_msgs::msg::dds_::Odometry_/RIHS01_3cc97dc7fb7502f8714462c526d369e35b603cfc34d946e3f2eda2766dfec6e0"
+TWIST_KEY_3 = (
+    "0/robot3/cmd_vel/geometry_msgs::msg::dds_::Twist_/"
+    "RIHS01_9c45bf16fe0983d80e3cfe750d6835843d265a9a6c46bd2e609fcddde6fb8d2a"
+)
+ODOM_KEY_3 = (
+    "0/robot3/odom/nav_msgs::msg::dds_::Odometry_/"
+    "RIHS01_3cc97dc7fb7502f8714462c526d369e35b603cfc34d946e3f2eda2766dfec6e0"
+)
 ODOM_KEY_4 = ODOM_KEY_3.replace("robot3", "robot4")
 STORE = get_typestore(Stores.ROS2_JAZZY)
 
