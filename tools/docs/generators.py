@@ -196,6 +196,7 @@ def experiments_outage_events() -> str:
 
 TUTORIAL_SCENARIO = "paper-100hz"
 TUTORIAL_DURATION_S = 5.0
+_tutorial_records: dict[tuple[str, int], Any] = {}
 
 
 def _tutorial_runs(tmp: Path, runs: dict[str, tuple[str, int]]) -> dict[str, Any]:
@@ -207,7 +208,10 @@ def _tutorial_runs(tmp: Path, runs: dict[str, tuple[str, int]]) -> dict[str, Any
     base = scenario_mod.load(TUTORIAL_SCENARIO)
     out = {}
     for name, (law, seed) in runs.items():
-        simulate(base.with_overrides(controller=law, seed=seed, duration_s=TUTORIAL_DURATION_S)).save(tmp / name)
+        if (law, seed) not in _tutorial_records:  # the two tutorial tables share their seed-1 runs
+            s = base.with_overrides(controller=law, seed=seed, duration_s=TUTORIAL_DURATION_S)
+            _tutorial_records[(law, seed)] = simulate(s)
+        _tutorial_records[(law, seed)].save(tmp / name)
         out[name] = load_run(tmp / name)
     return out
 

@@ -14,8 +14,10 @@ FIGURES = {"formation.png", "E.png", "errors.png", "u.png", "rho.png", "S.png", 
 
 
 def _drawn(path) -> bool:
-    img = plt.imread(path)
-    return img.shape[0] > 100 and len(np.unique(img.reshape(-1, img.shape[-1]), axis=0)) > 20
+    """Not a blank canvas: many distinct colours (packed to one integer per pixel, every 3rd pixel)."""
+    img = (plt.imread(path)[::3, ::3, :3] * 255).astype(np.uint32)
+    packed = (img[..., 0] << 16) | (img[..., 1] << 8) | img[..., 2]
+    return img.shape[0] > 30 and np.unique(packed).size > 20
 
 
 def test_every_figure_of_a_run(run_dirs, tmp_path, capsys):
