@@ -4,6 +4,7 @@ the fake robot (the two CDR implementations checking each other)."""
 from __future__ import annotations
 
 import math
+import signal
 import struct
 import time
 
@@ -199,6 +200,8 @@ def test_link_drives_the_fake_robot_and_both_pose_sources_agree(tmp_path):
             by_odom.send_velocity(math.nan, 0.0)
         by_odom.close()
         by_mocap.close()
+        rc, err = robot.end(signal.SIGINT)
+        assert rc == 0 and "robot 3:" in err, err
     finally:
         session.close()
         robot.end()

@@ -120,6 +120,7 @@ def test_odometry_is_axle_centre_in_odom_frame_with_body_twist():
         (["--robots", "3", "--ros-domain", "300"], "--ros-domain 300: expected 0..232"),
         (["--robots", "3", "--initial-poses", "4:0,0,0"], "robot 4 is not in --robots 3"),
         (["--robots", "3", "--initial-poses", "3:0,0"], "expected ID:X,Y,THETA"),
+        (["--robots", "3", "--connect", "tcp/nonsense"], "--connect 'tcp/nonsense': expected a Zenoh endpoint"),
         (["--robots", "3", "--cmd-timeout", "0"], "--cmd-timeout 0: expected a positive number"),
         (["--robots", "3", "--zenoh-config", "/nonexistent.json5"], "--zenoh-config /nonexistent.json5: no such file"),
     ],

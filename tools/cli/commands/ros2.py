@@ -5,6 +5,7 @@ from __future__ import annotations
 import argparse
 import math
 import os
+import re
 import sys
 from collections.abc import Callable
 from pathlib import Path
@@ -44,6 +45,16 @@ def parse_initial_poses(text: str, robots: tuple[int, ...]) -> dict[int, tuple[f
     return poses
 
 
+_ENDPOINT = re.compile(r"^((tcp|udp|tls|quic|ws)/.+:\d{1,5}|unixsock-stream/.+)$")
+
+
+def check_endpoints(option: str, endpoints: list[str]) -> tuple[str, ...]:
+    for e in endpoints:
+        if not _ENDPOINT.match(e):
+            raise OptionError(f"{option} {e!r}: expected a Zenoh endpoint such as tcp/127.0.0.1:7447")
+    return tuple(endpoints)
+
+
 def _positive(name: str, value: float) -> float:
     if not (math.isfinite(value) and value > 0):
         raise OptionError(f"{name} {value:g}: expected a positive number")
@@ -80,8 +91,8 @@ def build_options(args: argparse.Namespace):
         domain_id=args.ros_domain,
         namespace_pattern=pattern,
         twist=args.twist,
-        connect=tuple(args.connect),
-        listen=tuple(args.listen) if args.listen else None,
+        connect=check_endpoints("--connect", args.connect),
+        listen=check_endpoints("--listen", args.listen) or None,
         zenoh_config=args.zenoh_config,
         initial_poses=parse_initial_poses(args.initial_poses or "", robots),
         cmd_timeout_s=_positive("--cmd-timeout", args.cmd_timeout),
