@@ -29,7 +29,10 @@ def fail(where: str, key: str, value: Any, problem: str) -> typing.NoReturn:
     if key and not key.isprintable():
         key = repr(key)
     path = (f"{where}.{key}" if ":" in where else f"{where}: {key}") if key else where
-    raise ScenarioError(f"{path} = {value!r}: {problem}")
+    shown = repr(value)
+    if len(shown) > 80:  # a huge value would drown the message
+        shown = shown[:60] + f"... ({len(shown)} characters)"
+    raise ScenarioError(f"{path} = {shown}: {problem}")
 
 
 def _type_name(tp: Any) -> str:
