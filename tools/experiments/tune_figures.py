@@ -88,17 +88,38 @@ def pareto(summaries: dict[str, dict[str, Any]], path: Path) -> Path:
     return path
 
 
+def trials_front(summary: dict[str, Any], names: tuple[str, str] = ("ise", "tv")) -> dict[str, Any]:
+    """A single-objective study seen on two measures: each complete trial's seed means, its non-dominated set.
+
+    Not a multi-objective search (the sampler aimed at the study's own objective), but every trial
+    is a real evaluation, so the set is an upper bound on the law's true front.
+    """
+    rows = []
+    for r in summary["trials"]:
+        seeds = r.get("per_seed") or []
+        if r["state"] != "complete" or not seeds or any(s.get(n) is None for s in seeds for n in names):
+            continue
+        rows.append({**r, "values": [sum(s[n] for s in seeds) / len(seeds) for n in names]})
+    front = [r for r in rows if not any(o["values"][0] <= r["values"][0] and o["values"][1] <= r["values"][1]
+                                        and o["values"] != r["values"] for o in rows)]  # fmt: skip
+    default = next((r for r in rows if r["number"] == 0), None)
+    return {**summary, "objective": ",".join(names), "trials": rows, "pareto_front": front, "default": default}
+
+
 def pareto_from_dirs(dirs: list[Path], path: Path) -> Path:
-    """``formation tune --pareto-figure DIR...``: DIRs are study folders (or folders of ``<law>/`` folders)."""
+    """``formation tune --pareto-figure DIR...``: DIRs are study folders (or folders of ``<law>/`` folders).
+
+    A two-objective study draws its front; a single-objective one the non-dominated set of its trials
+    on ISE and total variation of u (:func:`trials_front`).
+    """
     summaries: dict[str, dict[str, Any]] = {}
     for d in dirs:
         found = [d / "tune.json"] if (d / "tune.json").exists() else sorted(d.glob("*/tune.json"))
         for f in found:
             s = json.loads(f.read_text())
-            if s.get("pareto_front"):
-                summaries[s["controller"]] = s
+            summaries[s["controller"]] = s if s.get("pareto_front") else trials_front(s)
     if not summaries:
         from formation.config import ScenarioError
 
-        raise ScenarioError(f"tune: --pareto-figure {' '.join(map(str, dirs))}: no multi-objective tune.json found")
+        raise ScenarioError(f"tune: --pareto-figure {' '.join(map(str, dirs))}: no tune.json found")
     return pareto(summaries, path)

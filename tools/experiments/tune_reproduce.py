@@ -12,6 +12,7 @@ p-values do not depend on whether scipy is installed, and no normality is assume
 from __future__ import annotations
 
 import dataclasses
+import hashlib
 import json
 import math
 import os
@@ -59,20 +60,39 @@ def _defaults_of(tuned: scenario_mod.Scenario, law: str) -> scenario_mod.Scenari
     return dataclasses.replace(tuned, gains=gains)
 
 
-def _run(job: tuple[str, int, dict[str, float]]) -> dict[str, float]:
+def _run(job: tuple[str, int, dict[str, float], str | None]) -> dict[str, float]:
+    """One evaluation run; with a cache folder, a run already made (same scenario, seed, faults) is read back."""
     from formation.simulation import simulate
 
-    text, seed, net = job
+    text, seed, net, cache = job
+    path = None
+    if cache is not None:
+        key = hashlib.sha1(json.dumps([text, seed, net], sort_keys=True).encode()).hexdigest()[:20]
+        path = Path(cache) / f"{key}.json"
+        if path.exists():
+            return json.loads(path.read_text())
     s = scenario_mod.parse(tomllib.loads(text), "tuned").with_overrides(seed=seed, **net)
     m = simulate(s).metrics()
-    return {**m["indices"]["paper"], **{k: m[k] for k in EFFORT}}
+    row = {**m["indices"]["paper"], **{k: m[k] for k in EFFORT}}
+    if path is not None:
+        path.write_text(json.dumps(row))  # non-finite values stay readable: json writes NaN/Infinity
+    return row
 
 
 def evaluate(
-    scenarios: dict[str, scenario_mod.Scenario], seeds: tuple[int, ...], net: dict[str, float], workers: int
+    scenarios: dict[str, scenario_mod.Scenario],
+    seeds: tuple[int, ...],
+    net: dict[str, float],
+    workers: int,
+    cache: Path | None = None,
 ) -> dict[str, dict[str, np.ndarray]]:
     """Per law, per measure: the values over ``seeds`` (in seed order)."""
-    jobs = [(s.to_toml(), seed, net) for s in scenarios.values() for seed in seeds]
+    if cache is not None:
+        cache.mkdir(parents=True, exist_ok=True)
+    where = None if cache is None else str(cache)
+    # the name and description do not change a run: leave them out of the cache key
+    texts = [dataclasses.replace(s, name="evaluation", description="").to_toml() for s in scenarios.values()]
+    jobs = [(text, seed, net, where) for text in texts for seed in seeds]
     with ProcessPoolExecutor(max_workers=workers) as pool:
         results = list(pool.map(_run, jobs, chunksize=2))
     out = {}
@@ -164,8 +184,8 @@ def reproduce_tuned(
         doc.append(f"- `{law}`: {shown}")
     doc.append("")
     for title, net in NETWORKS.items():
-        t = evaluate(tuned, eval_seeds, net, workers)
-        d = evaluate(defaults, eval_seeds, net, workers)
+        t = evaluate(tuned, eval_seeds, net, workers, out / "runs")
+        d = evaluate(defaults, eval_seeds, net, workers, out / "runs")
         doc.append(markdown(title, t, d, gains, eval_seeds))
         data["networks"][title] = {
             "tuned": {law: {k: v.tolist() for k, v in m.items()} for law, m in t.items()},

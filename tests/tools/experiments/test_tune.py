@@ -87,6 +87,18 @@ def test_two_objectives_give_a_pareto_front(tmp_path):
     assert (tmp_path / "pareto.png").exists()
 
 
+def test_a_single_objective_study_seen_on_ise_and_tv(tmp_path):
+    from formation.tools.experiments import tune_figures
+
+    summary = tune.run_study(_spec(tmp_path), progress=False)
+    seen = tune_figures.trials_front(summary)
+    vals = [tuple(r["values"]) for r in seen["trials"]]
+    assert seen["default"]["number"] == 0 and len(vals) == 4
+    for f in seen["pareto_front"]:
+        assert not any(v[0] <= f["values"][0] and v[1] <= f["values"][1] and v != tuple(f["values"]) for v in vals)
+    assert tune_figures.pareto_from_dirs([tmp_path], tmp_path / "p.png").stat().st_size > 0
+
+
 @pytest.mark.parametrize(
     "text,fragment",
     [("k_x=1:2", "not a gain of soca"), ("k_p=5:1", "need finite low < high"), ("k_p=0:5", "low > 0"), ("k_p", "")],
