@@ -211,7 +211,9 @@ def secure_config(
     cfg["transport"] = {
         "link": {
             "tls": {
-                "root_ca_certificate": _existing(d / CA_CERT, f"make the CA with: formation certs --out {d}"),
+                "root_ca_certificate": _existing(
+                    d / CA_CERT, f"make the CA with: formation certs --out {d} --roles {role}"
+                ),
                 "enable_mtls": True,
                 "verify_name_on_connect": True,
                 "listen_private_key": key,

@@ -2,9 +2,9 @@
 
 A "plant" session publishes a 100-byte sample on ``robot/3/sensor``; a child process with the role
 ``agent/3`` answers each one on ``robot/3/cmd`` (the loop's sensor -> command hop, on the keys the
-access-control policy allows). Configurations are measured in interleaved rounds in one run, so the
-machine's state (core placement changes round trips by 3x from run to run here) affects them alike;
-compare the ratios. Printed, never asserted.
+access-control policy allows). Configurations are measured in interleaved rounds in one run (each
+round starting with another one), so the machine's state (core placement changes round trips by 3x
+from run to run here) affects them alike; compare the ratios. Printed, never asserted.
 
     python -m formation.tools.bench.secure [--n 300] [--rounds 3] [--rate-hz 100]
 """
@@ -180,8 +180,11 @@ def bench_secure(n: int = 300, rounds: int = 3, rate_hz: float = 100.0) -> dict[
             f"Round trip sensor -> cmd between two processes, {PAYLOAD_BYTES} B, {n} pings at {rate_hz:g} Hz, "
             f"{rounds} interleaved rounds (medians of the rounds' percentiles):"
         )
-        for _ in range(rounds):
-            for name, build in configs.items():
+        names = list(configs)
+        for r in range(rounds):
+            # each round starts with another configuration, so none always runs first
+            for name in names[r % len(names) :] + names[: r % len(names)]:
+                build = configs[name]
                 rt = round_trips(build, keys.sensor(3), keys.cmd(3), n, rate_hz, work)
                 per[name].append((float(np.percentile(rt, 50)) * 1e6, float(np.percentile(rt, 99)) * 1e6, len(rt)))
     out: dict[str, dict[str, float]] = {}
