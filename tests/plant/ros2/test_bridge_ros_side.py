@@ -87,8 +87,9 @@ def test_malformed_odometry_is_refused_with_a_reason():
     cases = {
         b"": "shorter than the CDR header",
         b"\x00\x03\x00\x00" + good[4:]: "not plain CDR",
-        good[:-1]: "truncated",
-        good + bytes(8): "bytes left",
+        good[:-1]: "679 bytes after the frame ids, expected 680",
+        good + bytes(8): "688 bytes after the frame ids",
+        good[:10]: "truncated",
         good[:12] + struct.pack("<I", 10_000) + good[16:]: "out of bounds",
         good[:4] + good[4:8] + struct.pack("<I", 2_000_000_000) + good[12:]: "nanosec",
     }
