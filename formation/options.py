@@ -1,6 +1,6 @@
 """Typed, frozen options of every process and command, built by the CLI (``formation.tools.cli``)
-from its command line, or by hand (``formation.api``, tests). no command-line parsing here: these classes are
-what travels into the processes and loops.
+from its command line, or by hand (``formation.api``, tests). No command-line parsing happens here:
+these classes are what travels into the processes and loops.
 """
 
 from __future__ import annotations

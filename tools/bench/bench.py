@@ -143,6 +143,7 @@ def bench_loop(duration_s: float | None) -> None:
     import tempfile
     from pathlib import Path
 
+    from formation.options import RecordingOptions
     from formation.tools.launcher.launcher import Launcher
 
     d = duration_s or 10.0
@@ -154,7 +155,7 @@ def bench_loop(duration_s: float | None) -> None:
         for clock in ("wall", "lockstep"):
             out = Path(tmp) / clock
             t0 = time.perf_counter()
-            code = Launcher(base, out, clock, echo=False, extra_args={"monitor": ["--no-rerun"]}).run()
+            code = Launcher(base, out, clock, echo=False, recording=RecordingOptions(enabled=False)).run()
             wall = time.perf_counter() - t0
             m = json.loads((out / "metrics.json").read_text())
             rt = m["realtime"]
