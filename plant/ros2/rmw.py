@@ -155,7 +155,7 @@ class Qos:
 
 #: rmw_zenoh's default profile (qos.cpp): fields equal to it are left empty in the token.
 RMW_ZENOH_DEFAULT_QOS = Qos(depth=42)
-#: rclcpp's ``QoS(KeepLast(10))``, what the TurtleBot3 node uses for ``cmd_vel`` and ``odom``.
+#: rclcpp's ``QoS(KeepLast(10))``, taken for the TurtleBot3 node's ``cmd_vel`` and ``odom`` (not checked on one).
 DEFAULT_QOS = Qos()
 
 

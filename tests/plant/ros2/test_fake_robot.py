@@ -242,3 +242,10 @@ def test_fake_robot_live_moves_limits_times_out_and_drops_malformed(tmp_path):
         assert "robot 3:" in err and "5 malformed" in err
     finally:
         robot.end()
+
+
+def test_formation_cli_has_the_command(capsys):
+    from formation.tools.cli.main import main
+
+    assert main(["ros2-fake-robot", "--robots", "3", "--ros-domain", "-1"]) == 2
+    assert capsys.readouterr().err.strip() == "formation ros2-fake-robot: --ros-domain -1: expected 0..232"
