@@ -189,8 +189,8 @@ class Run:
         if self.events:
             ev = self.events
             out["events"] = {
-                "time_s": np.array([float(e.get("t_s", np.nan)) for e in ev]),
-                "robot": np.array([int(e.get("robot", -1)) for e in ev], dtype=np.int64),
+                "time_s": np.array([_number(e.get("t_s"), float("nan")) for e in ev], dtype=np.float64),
+                "robot": np.array([int(_number(e.get("robot"), -1)) for e in ev], dtype=np.int64),
                 "quantity": np.array([str(e.get("kind", "")) for e in ev], dtype=object),
                 "value": np.array([str(e.get("text", "")) for e in ev], dtype=object),
             }
@@ -224,6 +224,11 @@ class Run:
         return frames
 
 
+def _number(value: Any, default: float) -> float:
+    """An event's field as a number (events come from other processes: anything else -> default)."""
+    return float(value) if isinstance(value, (int, float)) and not isinstance(value, bool) else default
+
+
 def _columns(t: np.ndarray, robot: np.ndarray, quantity: np.ndarray, value: np.ndarray) -> dict[str, np.ndarray]:
     return {
         "time_s": np.asarray(t, dtype=np.float64),
@@ -255,7 +260,7 @@ def _events(metrics: dict[str, Any]) -> list[dict[str, Any]]:
             if isinstance(body, dict) and isinstance(body.get("events"), list):
                 events.extend(body["events"])
     events = [e for e in events if isinstance(e, dict)]
-    return sorted(events, key=lambda e: float(e.get("t_s", 0.0) or 0.0))
+    return sorted(events, key=lambda e: _number(e.get("t_s"), 0.0))
 
 
 def load_run(path: str | Path, frames: bool = False) -> Run:

@@ -155,3 +155,15 @@ def _metrics_only(tmp_path: Path, src: Path) -> Path:
     d.mkdir()
     (d / "metrics.json").write_bytes((src / "metrics.json").read_bytes())
     return d
+
+
+def test_malformed_events_are_kept_without_crashing(tmp_path):
+    # events come from other processes' diagnostics: missing or non-numeric fields must not break reading
+    d = tmp_path / "odd"
+    d.mkdir()
+    events = [{"t_s": 2.0, "robot": 1, "kind": "resume", "text": "ok"}, {"t_s": None, "kind": "x"}, "junk"]
+    (d / "metrics.json").write_text(json.dumps({"events": events}))
+    run = load_run(d)
+    assert [e.get("kind") for e in run.events] == ["x", "resume"]  # "junk" dropped, None time sorts first
+    ev = run.tidy()["events"]
+    assert ev["robot"].tolist() == [-1, 1] and np.isnan(ev["time_s"][0])
