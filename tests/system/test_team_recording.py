@@ -1,8 +1,9 @@
 """The monitor's Rerun recording of a networked run, read back with the recorder's readers: what it
 holds, that it agrees with the run's other files, that it survives Ctrl-C, that it looks like the
-in-process simulation's, and that the monitor commands nothing and holds nothing up (a run whose
-monitor is killed drives the robots exactly as one where it is not). Every process a test causes is
-ended by its pid (the Reaper), and each test asserts that none is left."""
+in-process simulation's, that a wall-clock run's recording opens on sim_time with trails and renders
+its Team panel, and that the monitor commands nothing and holds nothing up (a run whose monitor is
+killed drives the robots exactly as one where it is not). Every process a test causes is ended by its
+pid (the Reaper), and each test asserts that none is left."""
 
 from __future__ import annotations
 
@@ -14,9 +15,20 @@ import time
 import numpy as np
 import pytest
 
-from formation.tools.recording.recording import entity_paths, read_scalars, row_count
-from formation.tools.viewer.viewer import verify
+from formation.tools.recording import (
+    blueprint_timeline,
+    chunk_count,
+    entity_paths,
+    read_scalars,
+    read_table,
+    row_count,
+    timelines,
+)
+from formation.tools.viewer.snapshot import SnapshotError, snapshot
+from formation.tools.viewer.verify import verify
 from tests.procs import REPO, LauncherProcess, Reaper, alive, child_with, formation_cmd, fresh_namespace, read_json
+from tests.tools.viewer._helpers import needs_vulkan
+from tests.tools.viewer.test_snapshot import SCENE, TRAIL_STRIP, _drawn
 
 pytestmark = pytest.mark.network
 
@@ -26,6 +38,8 @@ DURATION_S = 3.0
 FOLLOWERS = (1, 2, 3, 4, 5)
 ROBOTS = (1, 2, 3, 4, 5, 6)
 LOCKSTEP = ["--clock", "lockstep", "--scenario", "paper-100hz", "--duration", str(DURATION_S), "--seed", "1"]
+WALL_DURATION_S = 6.0
+WALL_RENDERS = 2  # the viewer tests render a wall-clock-shaped recording 4 times; this is the real one
 KILL_AFTER_S = 0.3  # after "[run] started": a lockstep run of 3 s takes about 1.5 s of wall time here
 
 
@@ -168,3 +182,76 @@ def test_simulate_recording_has_the_networked_entities(tmp_path, lockstep_pair):
     assert row_count(sim_rrd, "errors/E") == m["samples"]
     _t, E = read_scalars(sim_rrd, "errors/E")
     assert math.isclose(float(E[-1, 0]), m["final_E"], rel_tol=1e-12, abs_tol=0.0)
+
+
+# ---------------------------------------------------------------- 5. a wall-clock run's recording
+
+
+@pytest.fixture(scope="module")
+def wall_run(tmp_path_factory):
+    """``formation run`` paced by the wall clock (paper-100hz, 6 s): (rc, out, output)."""
+    reaper = Reaper()
+    try:
+        out = tmp_path_factory.mktemp("rec-wall")
+        ns = fresh_namespace("rec-wall")
+        run = LauncherProcess(["--scenario", "paper-100hz", "--duration", str(WALL_DURATION_S)], out, ns, reaper)
+        children = run.wait_spawned(START_TIMEOUT_S)
+        assert run.wait_for("[run] started", START_TIMEOUT_S), run.output
+        rc = run.wait(RUN_TIMEOUT_S)
+        assert not alive(children) and not reaper.survivors()
+        yield rc, out, run.output
+    finally:
+        reaper.cleanup()
+
+
+def test_wall_clock_recording_is_on_sim_time_with_trails(wall_run):
+    rc, out, output = wall_run
+    assert rc == 0, output
+    rrd = out / "recording.rrd"
+    verify(rrd)
+    assert blueprint_timeline(rrd) == "sim_time"  # the timeline it opens on, whatever the clock
+    frames = round(WALL_DURATION_S * 20)  # the scene at 20 Hz of simulated time
+    for entity in ("world/robots", "world/trails", "world/leader_path", "errors/E", "torques/1"):
+        assert timelines(rrd, entity) == {"sim_time", "wall_time"}, entity
+    assert row_count(rrd, "world/trails") == row_count(rrd, "world/robots") == frames
+    t, _E = read_scalars(rrd, "errors/E")  # sim_time: seconds from the start of the run
+    with np.load(out / "timeseries.npz") as ts:
+        np.testing.assert_allclose(t, ts["time"], rtol=0.0, atol=1e-9)
+    assert t[0] == 0.0
+    # a file-only recorder sends 1000-row chunks: the viewer assembles the scene quickly
+    assert chunk_count(rrd, "errors/E") <= 2 and chunk_count(rrd) < 400, chunk_count(rrd)
+
+
+@pytest.mark.xfail(
+    strict=True,
+    reason="the monitor still logs liveliness itself at WARN; it must call TeamRecorder.log_process "
+    "(remove this marker once it does)",
+)
+def test_the_normal_end_of_a_wall_clock_run_is_not_a_warning(wall_run):
+    rc, out, output = wall_run
+    assert rc == 0, output
+    events = read_table(out / "recording.rrd", "events")
+    texts = [t[0] for t in events.column("TextLog:text").to_pylist()]
+    levels = [lv[0] for lv in events.column("TextLog:level").to_pylist()]
+    downs = [(text, level) for text, level in zip(texts, levels, strict=True) if " down" in text]
+    assert len(downs) >= 7, texts  # every process but the monitor goes away at the end
+    assert all(level == "INFO" and "end of run" in text for text, level in downs), downs
+
+
+@needs_vulkan
+def test_wall_clock_recording_renders_the_team(wall_run, tmp_path):
+    rc, out, output = wall_run
+    assert rc == 0, output
+    drawn = []
+    for i in range(WALL_RENDERS):
+        png = tmp_path / f"wall-{i}.png"
+        try:
+            snapshot(out, png, width=960, height=540, timeout_s=90)
+        except SnapshotError as exc:
+            if "mesa-vulkan-drivers" in str(exc):
+                pytest.skip(str(exc))
+            raise
+        data = png.read_bytes()
+        drawn.append((_drawn(data, *SCENE), _drawn(data, *TRAIL_STRIP)))
+    assert all(scene > 0.01 for scene, _ in drawn), drawn  # (scene, trail strip) drawn fractions
+    assert all(trails > 0.003 for _, trails in drawn), drawn  # the trails reach the left of the panel
