@@ -87,6 +87,7 @@ def test_lockstep_recording_holds_the_run(lockstep_pair):
     assert rc == 0, output
     rrd = out / "recording.rrd"
     verify(rrd)
+    assert blueprint_timeline(rrd) == "sim_time"
     paths = entity_paths(rrd, temporal_only=True)
     want = {"/errors/E", "/world/robots", "/events"}
     want |= {f"/errors/{f}" for f in FOLLOWERS} | {f"/torques/{r}" for r in ROBOTS}
@@ -173,6 +174,7 @@ def test_simulate_recording_has_the_networked_entities(tmp_path, lockstep_pair):
     assert done.returncode == 0, done.stdout + done.stderr
     sim_rrd = out / "recording.rrd"
     verify(sim_rrd)
+    assert blueprint_timeline(sim_rrd) == "sim_time"
     _rc, normal, _output = lockstep_pair["normal"]
     sim = _series_entities(entity_paths(sim_rrd, temporal_only=True))
     net = _series_entities(entity_paths(normal / "recording.rrd", temporal_only=True))
