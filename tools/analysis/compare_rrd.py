@@ -3,12 +3,12 @@
 The Rerun viewer shows recordings of one application id as related, with one shared blueprint, but
 draws one recording at a time (select it in the recordings panel). So the file holds:
 
-- one recording per run (recording id ``compare-<label>``, named after the run): ``errors/E``,
+- one recording per run (recording id ``compare-run-<label>``, named after the run): ``errors/E``,
   ``errors/<id>`` (e_x, e_y), ``control/u/<id>``, ``world/paths`` (every robot's whole path) and
   ``world/robots`` (the robots at 20 frames per simulated second);
-- one overlay recording (``compare-overlay``) in which every run is a child entity
-  (``errors/E/<label>``, ``errors/<id>/<label>``, ``world/paths/<label>``, ``world/robots/<label>``),
-  so the same views draw all runs on top of each other.
+- one overlay recording (``compare-0-overlay``, first in the file so the viewer opens it) in which
+  every run is a child entity (``errors/E/<label>``, ``errors/<id>/<label>``, ``world/paths/<label>``,
+  ``world/robots/<label>``), so the same views draw all runs on top of each other.
 
 Each recording is written by its own ``rr.RecordingStream`` to a file; ``rerun rrd merge`` joins the
 files (plain concatenation of .rrd files is not a valid .rrd: the reader fails a CRC check).
@@ -120,23 +120,24 @@ def write_compare_rrd(runs: Sequence[Run], labels: Sequence[str], path: Path) ->
 
     path = Path(path)
     with tempfile.TemporaryDirectory(prefix="compare-rrd-", dir=path.parent) as tmp:
-        parts = []
-        for i, (run, label) in enumerate(zip(runs, labels)):
-            colour = PALETTE[i % len(PALETTE)]
-            parts.append(
-                _write(
-                    Path(tmp) / f"{i}.rrd",
-                    f"compare-{entity_name(label)}",
-                    label,
-                    lambda rec, run=run, colour=colour, label=label: _log_run(rec, run, "", colour, label),
-                )
-            )
 
         def overlay(rec: rr.RecordingStream) -> None:
             for i, (run, label) in enumerate(zip(runs, labels)):
                 _log_run(rec, run, f"/{entity_name(label)}", PALETTE[i % len(PALETTE)], label)
 
-        parts.append(_write(Path(tmp) / "overlay.rrd", "compare-overlay", "overlay: " + " vs ".join(labels), overlay))
+        name = "overlay: " + " vs ".join(labels)
+        parts = [_write(Path(tmp) / "overlay.rrd", "compare-0-overlay", name, overlay)]
+        for i, (run, label) in enumerate(zip(runs, labels)):
+            colour = PALETTE[i % len(PALETTE)]
+            parts.append(
+                _write(
+                    Path(tmp) / f"{i}.rrd",
+                    f"compare-run-{entity_name(label)}",
+                    label,
+                    lambda rec, run=run, colour=colour, label=label: _log_run(rec, run, "", colour, label),
+                )
+            )
+
         proc = subprocess.run(
             [str(rerun_executable()), "rrd", "merge", "-o", str(path), *map(str, parts)],
             capture_output=True,

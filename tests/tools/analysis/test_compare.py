@@ -64,11 +64,12 @@ def test_compare_writes_table_figure_and_one_recording_per_run(run_dirs, tmp_pat
     reader = rr.chunk.RrdReader(tmp_path / "compare.rrd")
     stores = reader.recordings()
     assert {s.application_id for s in stores} == {APPLICATION_ID}
-    assert sorted(s.recording_id for s in stores) == ["compare-adf-s1", "compare-overlay", "compare-soca-s1"]
+    # the overlay first: the viewer opens it
+    assert [s.recording_id for s in stores] == ["compare-0-overlay", "compare-run-adf-s1", "compare-run-soca-s1"]
     # each run's own recording holds its E(t); the overlay holds both under errors/E/<label>
     for store in stores:
         entities = {c.entity_path for c in reader.stream(store=store).filter(is_static=False)}
-        if store.recording_id == "compare-overlay":
+        if store.recording_id == "compare-0-overlay":
             assert {"/errors/E/soca-s1", "/errors/E/adf-s1"} <= entities
         else:
             run = runs[0] if store.recording_id.endswith("soca-s1") else runs[1]
