@@ -66,7 +66,7 @@ def unique_labels(runs: Sequence[Run]) -> list[str]:
 def _fmt(v: float | None) -> str:
     if v is None or not math.isfinite(v):
         return "n/a"
-    return f"{v:.4g}"
+    return f"{v:.0f}" if abs(v) >= 1e4 else f"{v:.4g}"  # 4 significant digits, never 1.7e+04
 
 
 def _notes(runs: Sequence[Run], convention: str) -> list[str]:

@@ -261,9 +261,10 @@ def results_table1() -> str:
     for k in INDEX_NAMES:
         cells = []
         for c in laws:
-            cells.append(f"{idx[c][k]:.4g}")
+            digits = 4 if k == "RMSE" else 1  # as Table 1 prints them
+            cells.append(f"{idx[c][k]:.{digits}f}")
             if c in PAPER_TABLE1:
-                cells.append(f"{PAPER_TABLE1[c][k]:.4g}")
+                cells.append(f"{PAPER_TABLE1[c][k]:.{digits}f}")
         lines.append(f"| {k} | " + " | ".join(cells) + " |")
     period = 1.0 / base.rates.sensor_hz
     return "\n".join([*lines, "", f"{convention_note('paper', period)}; {base.duration_s:g} s, seed {base.seed}."])
