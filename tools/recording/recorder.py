@@ -333,10 +333,11 @@ class TeamRecorder:
 
         A process that goes away once the run is over is the normal end of the run (INFO, "... down
         (end of run)"); before that it is a WARN. ``run_over`` says which; None: the run is over when
-        ``t_s`` reached the last sensor instant of the scenario's duration."""
+        ``t_s`` (the newest sample a monitor saw) is within one sensor period of the last sensor instant
+        of the scenario's duration (a process's last sample and its leaving may arrive in either order)."""
         if run_over is None:
             last_sample_s = self.end_s - 1.0 / self.scenario.rates.sensor_hz
-            run_over = float(t_s) >= last_sample_s - 1e-9
+            run_over = float(t_s) >= last_sample_s - 1.0 / self.scenario.rates.sensor_hz - 1e-9
         if up:
             self.log_event(t_s, f"process {role} up")
         elif run_over:
