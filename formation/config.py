@@ -15,10 +15,12 @@ import types
 import typing
 from typing import Any, TypeVar
 
+from .errors import BadInput
+
 T = TypeVar("T")
 
 
-class ScenarioError(ValueError):
+class ScenarioError(BadInput):
     """A scenario file (or a value in it) is invalid. The message names file, key and value."""
 
 

@@ -65,6 +65,13 @@ class Router:
             raise RuntimeError("the router is not running")
         return str(self._session.info.zid())
 
+    def listening(self) -> list[str]:
+        """The endpoints it was configured to listen on (from the config file too)."""
+        endpoints = json.loads(self._config.get_json("listen/endpoints"))
+        if isinstance(endpoints, dict):  # per-mode lists: {"router": [...], "peer": [...]}
+            endpoints = endpoints.get("router", [e for v in endpoints.values() for e in v])
+        return list(endpoints)
+
     def links(self) -> dict[str, list[str]]:
         """Zenoh ids of the routers and peers connected to it now."""
         if self._session is None:
@@ -80,7 +87,8 @@ def serve(listen: Iterable[str] = (), config_file: Path | None = None, stop: thr
         for sig in (signal.SIGINT, signal.SIGTERM):
             signal.signal(sig, lambda *_: stop.set())
     with Router(listen, config_file) as router:
-        log.info("router %s listening on %s", router.zid, ", ".join(list(listen) or [DEFAULT_LISTEN]))
-        print(f"formation router: {router.zid} listening on {', '.join(list(listen) or [DEFAULT_LISTEN])}", flush=True)
+        where = ", ".join(router.listening())
+        log.info("router %s listening on %s", router.zid, where)
+        print(f"formation router: {router.zid} listening on {where}", flush=True)
         while not stop.wait(0.2):
             pass

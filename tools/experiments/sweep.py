@@ -39,11 +39,11 @@ from formation import scenario as scenario_mod
 from formation.config import ScenarioError, coerce, fail, require
 from formation.controllers import LAWS
 from formation.faults import LinkFaultSpec
+from formation.metrics import INDICES
 from formation.scenario import STALE_POLICIES, Scenario
 from formation.tools.cli.progress import Progress
 
 GRID_KEYS = ("delay_ms", "jitter_ms", "loss", "ge_p", "ge_r", "ge_1_h", "ge_1_k", "duplicate", "reorder")
-INDICES = ("RMSE", "ISE", "ITSE", "ITAE", "IAE")
 
 
 @dataclass(frozen=True)
