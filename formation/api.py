@@ -110,12 +110,14 @@ def sweep(
     networked: bool = False,
     jobs: int | None = None,
     rerun: bool = False,
+    dask: str | None = None,
 ) -> Path:
     """Run (or resume) the experiment grid of ``spec`` (``formation sweep``); returns ``out``, which
-    holds results.csv, summary.json and the figures."""
+    holds results.csv, summary.json and the figures. ``dask``: a Dask scheduler address or
+    ``"local"`` to run the points on a Dask cluster (None: the local process pool)."""
     from .tools.experiments.sweep import run_sweep
 
-    code = run_sweep(Path(spec), Path(out), clock=clock, networked=networked, jobs=jobs, rerun=rerun)
+    code = run_sweep(Path(spec), Path(out), clock=clock, networked=networked, jobs=jobs, rerun=rerun, dask=dask)
     if code:
         raise RunFailed(f"sweep {spec}: {code} (see {out})")
     return Path(out)

@@ -49,7 +49,17 @@ def _cmd_scenario(args: argparse.Namespace) -> int:
 
         if args.followers is None:
             raise BadInput("give --followers N")
-        sys.stdout.write(team(args.followers, control_hz=args.control_hz).to_toml())
+        try:
+            s = team(
+                args.followers,
+                control_hz=args.control_hz,
+                graph=args.graph,
+                formation=args.formation,
+                spacing_m=args.spacing_m,
+            )
+        except ValueError as exc:
+            raise BadInput(str(exc)) from None
+        sys.stdout.write(s.to_toml())
         return 0
     if args.action == "list":
         for name in scenario.BUILTIN:
@@ -98,7 +108,9 @@ def _cmd_reproduce(args: argparse.Namespace) -> int:
 def _cmd_sweep(args: argparse.Namespace) -> int:
     from formation import api
 
-    api.sweep(args.spec, args.out, args.clock, networked=args.networked, jobs=args.jobs, rerun=args.rerun)
+    api.sweep(
+        args.spec, args.out, args.clock, networked=args.networked, jobs=args.jobs, rerun=args.rerun, dask=args.dask
+    )
     return 0
 
 
@@ -160,6 +172,21 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("target", nargs="?", metavar="NAME|FILE")
     p.add_argument("--followers", type=int, default=None, metavar="N", help="generate: number of followers")
     p.add_argument("--control-hz", type=int, default=100, metavar="HZ", help="generate: sensor/control/share rate")
+    p.add_argument(
+        "--graph",
+        choices=["tree", "chain", "ring", "random-spanning"],
+        default="tree",
+        help="generate: who hears whom (a spanning tree rooted at the leader, plus cross links)",
+    )
+    p.add_argument(
+        "--formation",
+        choices=["wedge", "line", "grid", "circle"],
+        default="wedge",
+        help="generate: the shape of the followers' slots",
+    )
+    p.add_argument(
+        "--spacing-m", type=float, default=0.25, metavar="M", help="generate: distance between neighbouring slots"
+    )
     commands["scenario"] = _cmd_scenario
 
     p = sub.add_parser(
@@ -217,6 +244,13 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--networked", action="store_true", help="lockstep: run every point as processes over Zenoh")
     p.add_argument("--jobs", type=int, default=None, metavar="N", help="parallel runs (default: number of cores)")
     p.add_argument("--rerun", action="store_true", help="also write DIR/runs/<point>/recording.rrd for every run")
+    p.add_argument(
+        "--dask",
+        default=None,
+        metavar="ADDRESS",
+        help="run the points on a Dask distributed cluster: a scheduler address (tcp://HOST:8786) or 'local' "
+        "(a LocalCluster); needs the extra 'dask'. Default: the local process pool",
+    )
     commands["sweep"] = _cmd_sweep
 
     commands.update(processes.register_start(sub))
