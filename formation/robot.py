@@ -2,7 +2,7 @@
 
 State vector (5 floats): ``x_m, y_m`` (head point, a distance ``d`` ahead of the axle centre),
 ``theta_rad`` (heading, counter-clockwise from the world x axis), ``v_mps`` (forward speed of
-the axle centre), ``omega_radps`` (yaw rate). Inputs: wheel torques ``(tau_left, tau_right)`` in
+the axle centre), ``omega_radps`` (yaw rate). Inputs: wheel torques ``(tau_right, tau_left)`` (index 0 the right wheel) in
 N m. Disturbance ``Delta = (Dx, Dy, Dtheta)`` enters eq. (6) as a generalised force (N, N, N m).
 
 Reduced dynamics (eq. 8): ``[v', omega'] = Mbar^-1 (Bbar tau - J^T Delta)`` with
@@ -168,7 +168,7 @@ def torques_for_acceleration(state: np.ndarray, u: np.ndarray, p: RobotParams) -
 
     Closed form of (H Mbar^-1 Bbar)^-1 (u - sigma), disturbance-free: with ``w = u - sigma``,
     ``a_v = cos w1 + sin w2``, ``a_w = (-sin w1 + cos w2) / d`` and
-    ``tau_l,r = (r/2) [m a_v +- (I - m d^2) a_w / R]``.
+    ``tau_r,l = (r/2) [m a_v +- (I - m d^2) a_w / R]`` (index 0 the right wheel).
     """
     c, s = math.cos(state[2]), math.sin(state[2])
     v, w = float(state[3]), float(state[4])
