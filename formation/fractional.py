@@ -164,6 +164,32 @@ def _check_memory(memory: str, window: int | None) -> None:
         raise ValueError("memory = 'bounded' keeps the whole past at bounded cost: it takes no window")
 
 
+class _WeightedSum:
+    """``sum_j c_j x_(k-j)`` over a stream: full (growing weights), windowed, or bounded (exact
+    window + exponential tail)."""
+
+    def __init__(self, channels: int, window: int | None, memory: str, weights, tail):
+        _check_memory(memory, window)
+        self._weights = weights  # n -> the first n weights
+        self._bounded = memory == "bounded" and tail is not None
+        if self._bounded:
+            s, beta = tail()
+            self._history = _BoundedHistory(channels, LOCAL_SAMPLES, _ExponentialTail(s, beta, LOCAL_SAMPLES, channels))
+        else:
+            self._history = _History(channels, window)
+        self._c = weights(LOCAL_SAMPLES if self._bounded else 1024 if window is None else window)
+
+    def push(self, x: np.ndarray) -> np.ndarray:
+        """Push the newest sample; return the weighted sum over the whole past (shape (channels,))."""
+        self._history.push(x)
+        hist = self._history.newest_first()
+        n = hist.shape[1]
+        if self._bounded:
+            return hist @ self._c[:n] + self._history.tail.value()
+        self._c = _grow(self._c, n, self._weights)
+        return hist @ self._c[:n]
+
+
 def _grow(weights: np.ndarray, needed: int, extend) -> np.ndarray:
     if weights.shape[0] >= needed:
         return weights
@@ -180,16 +206,10 @@ class GrunwaldLetnikov:
     def __init__(self, q: float, h: float, channels: int = 1, window: int | None = None, memory: str = "full"):
         if h <= 0:
             raise ValueError(f"step h = {h} must be > 0")
-        _check_memory(memory, window)
         self.q, self.h = q, h
         self._scale = h ** (-q)
-        self._bounded = memory == "bounded" and q != 0.0  # q = 0: weights 1, 0, 0, ...: no tail
-        if self._bounded:
-            s, beta = gl_tail(q)
-            self._history = _BoundedHistory(channels, LOCAL_SAMPLES, _ExponentialTail(s, beta, LOCAL_SAMPLES, channels))
-        else:
-            self._history = _History(channels, window)
-        self._w = self._weights(LOCAL_SAMPLES if self._bounded else 1024 if window is None else window)
+        # q = 0: weights 1, 0, 0, ...: nothing to approximate
+        self._sum = _WeightedSum(channels, window, memory, self._weights, None if q == 0.0 else lambda: gl_tail(q))
 
     def _weights(self, n: int) -> np.ndarray:
         k = np.arange(1, n, dtype=float)
@@ -197,13 +217,7 @@ class GrunwaldLetnikov:
 
     def step(self, x: np.ndarray | float) -> np.ndarray:
         """Push the sample at the current instant; return D^q at that instant (shape (channels,))."""
-        self._history.push(x)
-        hist = self._history.newest_first()
-        n = hist.shape[1]
-        if self._bounded:
-            return self._scale * (hist @ self._w[:n] + self._history.tail.value())
-        self._w = _grow(self._w, n, self._weights)
-        return self._scale * (hist @ self._w[:n])
+        return self._scale * self._sum.push(x)
 
 
 class CaputoL1:
@@ -219,18 +233,11 @@ class CaputoL1:
             raise ValueError(f"Caputo L1 order a = {a} must be in (0, 1]")
         if h <= 0:
             raise ValueError(f"step h = {h} must be > 0")
-        _check_memory(memory, window)
         self.a, self.h = a, h
         self._scale = h ** (-a) / math.gamma(2.0 - a)
-        self._bounded = memory == "bounded" and a < 1.0  # a = 1: the backward difference, no tail
-        # the history holds differences f_m - f_(m-1)
-        if self._bounded:
-            s, beta = l1_tail(a)
-            self._history = _BoundedHistory(channels, LOCAL_SAMPLES, _ExponentialTail(s, beta, LOCAL_SAMPLES, channels))
-        else:
-            self._history = _History(channels, window)
+        # the sum runs over differences f_m - f_(m-1); a = 1 (the backward difference) has no tail
+        self._sum = _WeightedSum(channels, window, memory, self._weights, None if a == 1.0 else lambda: l1_tail(a))
         self._last: np.ndarray | None = None
-        self._b = self._weights(LOCAL_SAMPLES if self._bounded else 1024 if window is None else window)
         self._zero = np.zeros(channels)
 
     def _weights(self, n: int) -> np.ndarray:
@@ -248,11 +255,6 @@ class CaputoL1:
         if self._last is None:
             self._last = x.copy()
             return self._zero.copy()
-        self._history.push(x - self._last)
+        diff = x - self._last
         self._last = x.copy()
-        hist = self._history.newest_first()
-        n = hist.shape[1]
-        if self._bounded:
-            return self._scale * (hist @ self._b[:n] + self._history.tail.value())
-        self._b = _grow(self._b, n, self._weights)
-        return self._scale * (hist @ self._b[:n])
+        return self._scale * self._sum.push(diff)

@@ -300,7 +300,7 @@ def test_bounded_memory_keeps_constant_storage():
     op = CaputoL1(A, 1e-3, 2, memory="bounded")
     for v in np.linspace(0.0, 1.0, 5_000):
         op.step(np.array([v, -v]))
-    sizes = {arr.size for arr in vars(op._history).values() if isinstance(arr, np.ndarray)}
+    sizes = {arr.size for arr in vars(op._sum._history).values() if isinstance(arr, np.ndarray)}
     assert max(sizes) <= 4 * fractional.LOCAL_SAMPLES
 
 
