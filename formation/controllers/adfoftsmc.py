@@ -26,7 +26,7 @@ from typing import ClassVar
 import numpy as np
 
 from ..config import require
-from ..fractional import CaputoL1, GrunwaldLetnikov
+from ..fractional import MEMORIES, CaputoL1, GrunwaldLetnikov
 from .base import FormationLaw, LawOutput, boundary_layer, terminal
 
 
@@ -42,6 +42,9 @@ class SurfaceGains:
     gamma: float = 10.0  # adaptation rate
     terminal_patch: float = 1e-3  # |e| (m) below which sig^b is replaced by its C1 patch
     memory_s: float = math.inf  # fractional memory window; inf keeps every sample
+    # "full": every sample weighted exactly (cost grows with the run); "bounded": an exact window of
+    # 64 samples + an exponential-sum tail (constant cost; weights within 1e-6, see fractional.py)
+    memory: str = "full"
 
     INFINITE_OK: ClassVar[tuple[str, ...]] = ("memory_s",)
 
@@ -66,6 +69,14 @@ class SurfaceGains:
         require(self.gamma > 0, where, "gamma", self.gamma, "must be > 0")
         require(self.terminal_patch > 0, where, "terminal_patch", self.terminal_patch, "must be > 0")
         require(self.memory_s > 0, where, "memory_s", self.memory_s, "must be > 0 (inf: full memory)")
+        require(self.memory in MEMORIES, where, "memory", self.memory, f"must be one of {', '.join(MEMORIES)}")
+        require(
+            self.memory == "full" or math.isinf(self.memory_s),
+            where,
+            "memory",
+            self.memory,
+            "a bounded memory keeps the whole past: it takes no memory_s window",
+        )
 
     def window(self, h: float) -> int | None:
         return None if math.isinf(self.memory_s) else max(1, int(round(self.memory_s / h)))
@@ -134,8 +145,8 @@ class Adfoftsmc(FormationLaw):
         """Fresh fractional operators: the memory starts at the next sample, as at the law's start."""
         g, h = self.gains, self.h
         window = g.window(h)
-        self._caputo = None if self.integer_order else CaputoL1(g.order, h, channels=2, window=window)
-        self._rl = None if self.integer_order else GrunwaldLetnikov(1.0 - g.order, h, channels=2, window=window)
+        self._caputo = None if self.integer_order else CaputoL1(g.order, h, 2, window, g.memory)
+        self._rl = None if self.integer_order else GrunwaldLetnikov(1.0 - g.order, h, 2, window, g.memory)
 
     def _check_inputs(self) -> None:
         """Restart the memory when the number of inputs used (``kappa``, set by the follower) changes.

@@ -41,7 +41,7 @@ class AdfoftsmcPaper(FormationLaw):
 
     def _new_memory(self) -> None:
         g = self.gains
-        self._caputo = None if g.order == 1.0 else CaputoL1(g.order, self.h, channels=2, window=g.window(self.h))
+        self._caputo = None if g.order == 1.0 else CaputoL1(g.order, self.h, 2, g.window(self.h), g.memory)
 
     def _check_inputs(self) -> None:
         """As in the consistent law: a change of the input set restarts the Caputo memory of e.
