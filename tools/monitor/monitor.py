@@ -88,7 +88,8 @@ class Monitor:
         for a in arrivals:
             f = a.fields
             if a.kind is Kind.ALIVE:
-                self._event(f"process {f['role']} {'up' if f['up'] else 'down'}", "INFO" if f["up"] else "WARN")
+                if self.recorder is not None:  # leaving once the run is complete is its normal end (INFO)
+                    self.recorder.log_process(self.t_now, f["role"], f["up"], run_over=self.complete or None)
                 continue
             if a.kind is Kind.DIAG:
                 self._on_diag(f["role"], f["body"])
