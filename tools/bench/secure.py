@@ -13,7 +13,6 @@ from __future__ import annotations
 
 import argparse
 import json
-import socket
 import subprocess
 import sys
 import tempfile
@@ -27,13 +26,9 @@ from typing import Any
 
 import numpy as np
 
+from formation.net.ports import free_port
+
 PAYLOAD_BYTES = 100
-
-
-def _free_port() -> int:
-    with socket.socket(socket.AF_INET, socket.SOCK_STREAM) as s:
-        s.bind(("127.0.0.1", 0))
-        return s.getsockname()[1]
 
 
 def _echo(config_file: str, ping: str, pong: str, n: int) -> None:
@@ -109,7 +104,7 @@ def round_trips(
     """Round trips (s) of ``n`` pings paced at ``rate_hz`` between this process and an echo child."""
     import zenoh
 
-    port = _free_port()
+    port = free_port()
     extra, main_cfg, child_cfg = build(port)
     child_file = work / f"child-{uuid.uuid4().hex[:6]}.json5"
     child_file.write_text(json.dumps(child_cfg))

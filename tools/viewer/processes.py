@@ -15,7 +15,6 @@ import contextlib
 import logging
 import os
 import signal
-import socket
 import subprocess
 import sys
 import tempfile
@@ -28,10 +27,11 @@ from collections.abc import Iterator, Sequence
 from pathlib import Path
 from typing import IO, Any
 
+from formation.net.ports import LOOPBACK, free_port
+
 log = logging.getLogger(__name__)
 
 RECORDING_FILE = "recording.rrd"  # the recording's name inside a run directory
-LOOPBACK = "127.0.0.1"
 STOP_TIMEOUT_S = 5.0  # SIGTERM, then SIGKILL after this long
 WEB_READY_TIMEOUT_S = 30.0  # the web viewer must answer HTTP within this long
 
@@ -63,13 +63,6 @@ def rerun_executable() -> Path:
     if not exe.is_file():
         raise ViewerError(f"the rerun executable is missing: expected {exe} (install rerun-sdk in this environment)")
     return exe
-
-
-def free_port() -> int:
-    """A TCP port that is free on 127.0.0.1 right now (the OS picks it)."""
-    with socket.socket(socket.AF_INET, socket.SOCK_STREAM) as s:
-        s.bind((LOOPBACK, 0))
-        return int(s.getsockname()[1])
 
 
 def _child_env() -> dict[str, str]:
@@ -174,7 +167,8 @@ def _no_interrupt() -> Iterator[None]:
 
 @contextlib.contextmanager
 def _exit_on_hangup() -> Iterator[None]:
-    """Turn SIGTERM and SIGHUP into SystemExit while a viewer runs, so ``finally`` blocks end it.
+    """Turn SIGTERM and SIGHUP into KeyboardInterrupt while a viewer runs, so ``finally`` blocks end it
+    (the command line reports it as an interruption, exit 130).
 
     Our viewers live in sessions of their own (so they can be ended as a whole), which also means a
     closed terminal or a ``kill`` of this process would not reach them. Only possible in the main thread."""
@@ -183,7 +177,7 @@ def _exit_on_hangup() -> Iterator[None]:
         return
 
     def _raise(signum: int, _frame: object) -> None:
-        raise SystemExit(128 + signum)
+        raise KeyboardInterrupt(f"signal {signum}")
 
     previous = {s: signal.signal(s, _raise) for s in (signal.SIGTERM, signal.SIGHUP)}
     try:
