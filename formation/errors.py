@@ -35,7 +35,22 @@ class LockstepTimeout(FormationError, TimeoutError):
     exit_code = 3
 
 
-class PlantDiverged(FormationError, ArithmeticError):
-    """A robot's state became non-finite: the control went unstable, nothing sensible can be published."""
+class Diverged(FormationError, ArithmeticError):
+    """Something grew without bound: a law's output, a command or a robot's state is non-finite or
+    beyond the physical range of the wire. ``robot`` and ``t_s`` (simulated s) say who and when."""
 
     exit_code = 4
+
+    def __init__(self, message: str, robot: int | None = None, t_s: float | None = None, what: str = ""):
+        super().__init__(message)
+        self.robot = robot
+        self.t_s = t_s
+        self.what = what
+
+    def as_dict(self) -> dict[str, object]:
+        """The form diagnostics files and metrics.json report it in."""
+        return {"robot": self.robot, "t_s": self.t_s, "what": self.what, "message": str(self)}
+
+
+class PlantDiverged(Diverged):
+    """A robot's state became non-finite: the control went unstable, nothing sensible can be published."""

@@ -32,10 +32,12 @@ from .config import ScenarioError, as_table, check_keys, coerce, fail, from_tabl
 from .controllers import LAWS
 from .faults import NetworkSpec, parse_network
 from .graph import Graph
+from .process_faults import ProcessFault, parse_process_faults, process_faults_table
 from .reference import SinusoidReference, TrackingGains
 from .robot import RobotParams
 
 BUILTIN = ("paper", "paper-100hz")
+MAX_RATE_HZ = 100_000  # a sane bound on every rate (the wire's start accepts up to 1e6)
 _PARAM_KEYS = tuple(f.name for f in dataclasses.fields(RobotParams))
 
 
@@ -52,6 +54,7 @@ class Rates:
         for f in dataclasses.fields(self):
             v = getattr(self, f.name)
             require(v > 0, where, f.name, v, "a rate must be a positive integer (Hz)")
+            require(v <= MAX_RATE_HZ, where, f.name, v, f"above {MAX_RATE_HZ} Hz: not a rate a robot runs at")
         for key in ("sensor_hz", "control_hz", "share_hz"):
             v = getattr(self, key)
             require(
@@ -78,10 +81,12 @@ class Rates:
 class PlantSettings:
     """The plant's safety behaviour."""
 
-    command_timeout_ms: float = 100.0  # torques are zeroed when no fresh command came for this long
+    command_timeout_ms: float = 100.0  # the robot brakes to rest when no fresh command came for this long
+    brake_decel_mps2: float = 1.0  # deceleration limit of braking (watchdog, stop, loss of the launcher)
 
     def check(self, where: str) -> None:
         require(self.command_timeout_ms > 0, where, "command_timeout_ms", self.command_timeout_ms, "must be > 0")
+        require(self.brake_decel_mps2 > 0, where, "brake_decel_mps2", self.brake_decel_mps2, "must be > 0")
 
 
 STALE_POLICIES = ("hold", "extrapolate", "absent")
@@ -167,6 +172,7 @@ class Scenario:
     plant: PlantSettings = field(default_factory=PlantSettings)
     agent: AgentSettings = field(default_factory=AgentSettings)
     network: NetworkSpec = field(default_factory=NetworkSpec)
+    process_faults: tuple[ProcessFault, ...] = ()
 
     @property
     def graph(self) -> Graph:
@@ -277,6 +283,7 @@ def parse(data: dict, source: str) -> Scenario:
         "plant",
         "agent",
         "network",
+        "process_faults",
     )
     check_keys(data, top, source)
     name = coerce(str, required(data, "name", source), source, "name")
@@ -329,6 +336,16 @@ def parse(data: dict, source: str) -> Scenario:
                 _robot_params(ft, robot, where),
             )
         )
+    poses: dict[tuple[float, float], str] = {tuple(leader.initial_pose[:2]): "the leader"}
+    for k, f in enumerate(followers):
+        other = poses.setdefault(tuple(f.initial_pose[:2]), f"followers[{k}]")
+        if other != f"followers[{k}]":
+            fail(
+                f"{source}: followers[{k}]",
+                "initial_pose",
+                list(f.initial_pose),
+                f"robot {f.id} starts at the same position as {other}",
+            )
     # unknown senders and self-loops are named here; reachability too
     for k, f in enumerate(followers):
         for j in f.hears:
@@ -358,6 +375,9 @@ def parse(data: dict, source: str) -> Scenario:
     agent = from_table(AgentSettings, data.get("agent", {}), f"{source}: agent")
     robot_ids = (*(f.id for f in followers), leader.id)
     network = parse_network(data.get("network", {}), f"{source}: network", robot_ids)
+    process_faults = parse_process_faults(
+        data.get("process_faults", []), f"{source}: process_faults", robot_ids, leader.id
+    )
     return Scenario(
         name,
         description,
@@ -373,6 +393,7 @@ def parse(data: dict, source: str) -> Scenario:
         plant,
         agent,
         network,
+        process_faults,
     )
 
 
@@ -471,4 +492,6 @@ def dump_toml(s: Scenario) -> str:
     for section in ("links", "outages"):
         for row in net[section]:
             out += ["", f"[[network.{section}]]"] + _toml_table("", row)
+    for row in process_faults_table(s.process_faults):
+        out += ["", "[[process_faults]]"] + _toml_table("", row)
     return "\n".join(out) + "\n"

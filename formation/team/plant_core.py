@@ -1,24 +1,36 @@
-"""The robots' hardware: dynamics, disturbances, torque limits and the command watchdog.
+"""The robots' hardware: dynamics, disturbances, torque limits, the command watchdog and braking.
 
 Knows nothing of graphs or controllers. Commands arrive through :meth:`PlantCore.receive_command`
 (the actuation channel's faults apply there) and are held (zero-order hold) while the physics
 integrates at ``physics_hz``.
+
+Braking is what a real base driver does when it stops trusting its commands: it brings the robot
+to rest and holds it there. A torque-commanded robot gets, at every physics step, the nominal
+model's torques (eq. 12) for the head acceleration ``u = -BRAKE_GAIN_PER_S * v_head`` with
+``|u|`` capped at the scenario's ``plant.brake_decel_mps2``, saturated at the torque limit; at rest
+the same law holds it against the disturbance. A velocity-commanded robot gets the set-point zero.
+The watchdog brakes one robot until its next command; :meth:`PlantCore.halt` (a stop, the end of
+the run, the loss of the launcher) brakes every robot for the rest of the run and ignores commands.
 """
 
 from __future__ import annotations
 
+import math
 from typing import Any
 
 import numpy as np
 
 from ..faults import FaultInjector
 from ..messages import SensorSample, WheelCommand
-from ..robot import ParamArrays, rk4_step
+from ..robot import ParamArrays, head_velocity, rk4_step, torques_for_acceleration
 from ..scenario import Scenario
 from .common import EVENTS_KEPT, SIZE_BYTES, add_event
+from .divergence import check_state
 
 VELOCITY_LOOP_GAIN = 50.0  # rad/s: bandwidth of the emulated motor controller for velocity commands
 _DISTURBANCE_BLOCK = 1024  # physics steps of disturbance drawn at once (per robot)
+BRAKE_GAIN_PER_S = 50.0  # braking: u = -gain * v_head (capped at brake_decel_mps2), at the physics rate
+AT_REST_MPS = 0.01  # head speed below which a braking robot counts as at rest (for the reports)
 
 
 class PlantCore:
@@ -28,7 +40,7 @@ class PlantCore:
     a plant emulating a subset of the robots produces the same trajectories for them. Commands go
     through :meth:`receive_command` (faults of the actuation channel apply there) and are held
     (zero-order hold); a robot whose last command is older than ``command_timeout_ms`` of simulated
-    time gets zero torques until the next one (the watchdog, the last line of defence).
+    time is braked to rest until the next one (the watchdog, the last line of defence).
     """
 
     def __init__(self, scenario: Scenario, robots: tuple[int, ...] | None = None):
@@ -38,6 +50,7 @@ class PlantCore:
             if r not in scenario.robot_ids:
                 raise ValueError(f"robot {r} is not in scenario {scenario.name!r} (robots: {scenario.robot_ids})")
         params = [scenario.params(r) for r in self.robots]
+        self._robot_params = params
         self.params = ParamArrays.stack(params)
         self.physics_hz = scenario.rates.physics_hz
         self.h = 1.0 / scenario.rates.physics_hz
@@ -54,7 +67,12 @@ class PlantCore:
         self.watchdog_steps = max(1, int(round(scenario.plant.command_timeout_ms / 1000.0 * scenario.rates.physics_hz)))
         self.last_command_step = np.zeros(len(self.robots), dtype=np.int64)
         self.last_applied = np.full(len(self.robots), -1, dtype=np.int64)  # step of the sample answered
-        self.zeroed = np.zeros(len(self.robots), dtype=bool)
+        self.zeroed = np.zeros(len(self.robots), dtype=bool)  # braking because of the watchdog
+        self.brake_decel_mps2 = scenario.plant.brake_decel_mps2
+        self.halted: str | None = None  # why every robot is braked for good (None: running)
+        self.halted_at_s: float | None = None
+        self.at_rest_s: float | None = None  # when every robot was at rest after the halt
+        self.commands_after_halt = 0
         self.watchdog_trips = {r: 0 for r in self.robots}
         self.commands_applied = {r: 0 for r in self.robots}
         self.commands_stale = {r: 0 for r in self.robots}
@@ -75,7 +93,9 @@ class PlantCore:
         if self.injector.null:
             self._apply(cmd)
             return
-        self.injector.receive("actuation", cmd.robot, cmd.robot, cmd.t_s, cmd, SIZE_BYTES["actuation"])
+        # now_s: the injector refuses stamps far ahead of its clock; without it, a controller silent
+        # for longer than that tolerance would have its first command refused against a stale clock
+        self.injector.receive("actuation", cmd.robot, cmd.robot, cmd.t_s, cmd, SIZE_BYTES["actuation"], now_s=self.t_s)
         self._deliver()
 
     def _deliver(self) -> None:
@@ -84,6 +104,9 @@ class PlantCore:
 
     def _apply(self, cmd: WheelCommand) -> None:
         k = self._row[cmd.robot]
+        if self.halted is not None:  # stopped for good: nothing starts the robots again in this run
+            self.commands_after_halt += 1
+            return
         if cmd.step <= self.last_applied[k]:
             self.commands_stale[cmd.robot] += 1  # an older command overtaken by a newer one
             return
@@ -129,16 +152,57 @@ class PlantCore:
             limit = p.max_torque_Nm[k]
             self.tau[k] = np.minimum(np.maximum([0.5 * (total + diff), 0.5 * (total - diff)], -limit), limit)
 
+    def _brake(self, k: int) -> None:
+        """Robot row ``k`` brakes from now on: velocity set-point zero, or the braking torques."""
+        r = self.robots[k]
+        if k in self._velocity_targets:
+            self.set_velocity(r, 0.0, 0.0)  # a velocity-commanded robot: its motor loop brakes
+        else:
+            self.set_torques(r, np.zeros(2))  # replaced at every step by _braking_torques
+        self.zeroed[k] = True
+
+    def _braking_torques(self) -> None:
+        """Torques of every braking, torque-commanded robot for this step (see the module docstring)."""
+        for k in np.nonzero(self.zeroed)[0]:
+            if k in self._velocity_targets:
+                continue
+            p = self._robot_params[k]
+            state = self.states[k]
+            if not np.isfinite(state).all():
+                continue
+            u = -BRAKE_GAIN_PER_S * head_velocity(state, p.head_offset_m)
+            norm = math.hypot(u[0], u[1])
+            if norm > self.brake_decel_mps2:
+                u = u * (self.brake_decel_mps2 / norm)
+            tau = torques_for_acceleration(state, u, p)
+            limit = self.params.max_torque_Nm[k]
+            self.tau[k] = np.minimum(np.maximum(tau, -limit), limit)
+
+    def halt(self, reason: str) -> None:
+        """Brake every robot to rest and hold it there for the rest of the run (idempotent).
+
+        For a stop request, the end of the run and the loss of the launcher: commands that arrive
+        afterwards are counted (``commands_after_halt``) and ignored.
+        """
+        if self.halted is not None:
+            return
+        self.halted = reason
+        self.halted_at_s = self.t_s
+        for k in range(len(self.robots)):
+            self._brake(k)
+        add_event(self.events, self.t_s, -1, "halt", f"every robot brakes to rest: {reason}")
+
+    def at_rest(self) -> bool:
+        """Every robot's head speed is below AT_REST_MPS."""
+        speeds = [math.hypot(*head_velocity(self.states[k], p.head_offset_m)) for k, p in enumerate(self._robot_params)]
+        return all(s < AT_REST_MPS for s in speeds)
+
     def _watchdog(self) -> None:
         late = (self.step - self.last_command_step > self.watchdog_steps) & ~self.zeroed
         if late.any():
             for k in np.nonzero(late)[0]:
                 r = self.robots[k]
-                if k in self._velocity_targets:
-                    self.set_velocity(r, 0.0, 0.0)  # a velocity-commanded robot brakes to a stop
-                else:
-                    self.set_torques(r, np.zeros(2))
-                self.zeroed[k] = True
+                self._brake(k)
                 self.watchdog_trips[r] += 1
                 last_t = self.last_command_step[k] / self.physics_hz
                 age_ms = (self.t_s - last_t) * 1000.0
@@ -147,7 +211,7 @@ class PlantCore:
                     self.t_s,
                     r,
                     "watchdog",
-                    f"watchdog: robot {r} had no command for {age_ms:.0f} ms; torques zeroed",
+                    f"watchdog: robot {r} had no command for {age_ms:.0f} ms; braking to rest",
                 )
                 self.events[-1]["last_command_t_s"] = last_t
 
@@ -160,12 +224,16 @@ class PlantCore:
             self._watchdog()
             if self._velocity_targets:
                 self._velocity_torques()
+            if self.zeroed.any():
+                self._braking_torques()
             if self._block_pos == self._block.shape[0]:
                 self._refill()
             delta = self._block[self._block_pos]
             self._block_pos += 1
             self.states = rk4_step(self.states, self.tau, delta, self.params, self.h)
             self.step += 1
+            if self.halted is not None and self.at_rest_s is None and self.at_rest():
+                self.at_rest_s = self.t_s
 
     @property
     def t_s(self) -> float:
@@ -174,9 +242,9 @@ class PlantCore:
         return self.step / self.physics_hz
 
     def diverged(self) -> list[int]:
-        """Robots whose state is no longer finite (a law gone unstable): a run cannot go on with them."""
-        bad = ~np.isfinite(self.states).all(axis=1)
-        return [self.robots[k] for k in np.nonzero(bad)[0]]
+        """Robots whose state is no longer finite, or beyond the wire's physical ranges (a law gone
+        unstable): their samples could not be sent, a run cannot go on with them."""
+        return [r for k, r in enumerate(self.robots) if not check_state(self.states[k])]
 
     def sample(self, robot: int) -> SensorSample:
         """The robot's state now, as its sensors report it (exact: no sensor noise is modelled)."""
@@ -187,6 +255,10 @@ class PlantCore:
             "commands_applied": {str(r): n for r, n in self.commands_applied.items()},
             "commands_stale": {str(r): n for r, n in self.commands_stale.items()},
             "watchdog_trips": {str(r): n for r, n in self.watchdog_trips.items()},
+            "halted": self.halted,
+            "halted_at_s": self.halted_at_s,
+            "at_rest_s": self.at_rest_s,
+            "commands_after_halt": self.commands_after_halt,
             "links": self.injector.counters(),
             "events": self.events[-EVENTS_KEPT:],
         }

@@ -215,4 +215,5 @@ def test_cli_show_prints_a_loadable_file(tmp_path, capsys, paper):
     out = capsys.readouterr().out
     s = sc.load(write(tmp_path, out, "shown.toml"))
     assert s == dataclasses.replace(paper, source=str(tmp_path / "shown.toml"))
-    assert s.robot.max_torque_Nm == math.inf
+    assert s.agent.max_accel_mps2 == math.inf  # infinity is written and read back
+    assert s.robot.max_torque_Nm == 0.1  # the built-ins' torque limit is finite
