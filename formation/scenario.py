@@ -29,7 +29,7 @@ from pathlib import Path
 from typing import Any, ClassVar
 
 from .config import ScenarioError, as_table, check_keys, coerce, fail, from_table, require, required
-from .controllers import LAWS
+from .controllers import LAWS, LawError, gains_type
 from .faults import NetworkSpec, parse_network
 from .graph import Graph
 from .process_faults import ProcessFault, parse_process_faults, process_faults_table
@@ -221,9 +221,13 @@ class Scenario:
                 latency_ms=latency_ms, jitter_ms=jitter_ms, loss=loss
             )
         if controller is not None:
-            if controller not in LAWS:
-                raise ScenarioError(f"--controller {controller!r}: unknown law (known: {', '.join(LAWS)})")
+            try:
+                law_gains = gains_type(controller)
+            except LawError as exc:
+                raise ScenarioError(f"--controller {controller!r}: {exc.reason}") from None
             changes["controller"] = controller
+            if controller not in self.gains:  # a plug-in law the file gives no gains for: its defaults
+                changes["gains"] = {**self.gains, controller: law_gains()}
         if duration_s is not None:
             _check_duration(duration_s, self.rates, "--duration")
             changes["duration_s"] = float(duration_s)
@@ -235,6 +239,19 @@ class Scenario:
     def to_toml(self) -> str:
         """The resolved scenario as a complete TOML file (every key, defaults included)."""
         return dump_toml(self)
+
+
+def _plugin_gain_tables(tables: Any, source: str) -> tuple[str, ...]:
+    """The tables of [gains] that name a law other than a built-in, each checked to be a law."""
+    if not isinstance(tables, dict):
+        return ()
+    for law in tables:
+        if law not in LAWS:
+            try:
+                gains_type(law)
+            except LawError as exc:
+                fail(f"{source}: gains", law, tables[law], exc.reason)
+    return tuple(law for law in tables if law not in LAWS)
 
 
 def _check_duration(duration: float, rates: Rates, where: str) -> None:
@@ -294,7 +311,10 @@ def parse(data: dict, source: str) -> Scenario:
     seed = coerce(int, required(data, "seed", source), source, "seed")
     require(seed >= 0, source, "seed", seed, "must be >= 0")
     controller = coerce(str, data.get("controller", "adfoftsmc"), source, "controller")
-    require(controller in LAWS, source, "controller", controller, f"unknown law (known: {', '.join(LAWS)})")
+    try:
+        gains_type(controller)
+    except LawError as exc:
+        fail(source, "controller", controller, exc.reason)
 
     robot = from_table(RobotParams, required(data, "robot", source), f"{source}: robot")
 
@@ -360,8 +380,11 @@ def parse(data: dict, source: str) -> Scenario:
         where=f"{source}: followers",
     )
 
-    gt = check_keys(data.get("gains", {}), tuple(LAWS), f"{source}: gains")
-    gains = {law: from_table(cls, gt.get(law, {}), f"{source}: gains.{law}") for law, (cls, _) in LAWS.items()}
+    gt = check_keys(data.get("gains", {}), (*LAWS, *_plugin_gain_tables(data.get("gains"), source)), f"{source}: gains")
+    gain_types = {law: cls for law, (cls, _) in LAWS.items()}
+    for law in (*gt, controller):  # a plug-in law: [gains."module:Class"] (or its defaults)
+        gain_types.setdefault(law, gains_type(law))
+    gains = {law: from_table(cls, gt.get(law, {}), f"{source}: gains.{law}") for law, cls in gain_types.items()}
     h = 1.0 / rates.control_hz
     k_s = gains["adfoftsmc"].k_s
     require(
@@ -484,7 +507,8 @@ def dump_toml(s: Scenario) -> str:
             },
         )
     for law, gains in s.gains.items():
-        out += [""] + _toml_table(f"gains.{law}", as_table(gains))
+        key = law if law.replace("-", "").replace("_", "").isalnum() else json.dumps(law)  # "module:Class" quoted
+        out += [""] + _toml_table(f"gains.{key}", as_table(gains))
     net = s.network.as_table()
     out += ["", "# injected network faults (all zero: none)"]
     for channel in ("sensor", "actuation", "share"):
