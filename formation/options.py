@@ -76,11 +76,15 @@ class ProcessOptions:
     zenoh: ZenohOptions = field(default_factory=ZenohOptions)
     out: Path | None = None  # where the process writes its files (None: nowhere)
     lockstep_timeout_s: float = LOCKSTEP_TIMEOUT_S
+    parent_pipe: bool = False  # stop when standard input closes (the launcher holds the other end)
+    join_t0_wall_s: float | None = None  # rejoin a run already started at this instant (epoch s): no barrier
 
     def __post_init__(self) -> None:
         check_clock(self.clock)
         if not self.lockstep_timeout_s > 0:
             raise BadInput(f"--lockstep-timeout {self.lockstep_timeout_s:g}: must be positive (s)")
+        if self.join_t0_wall_s is not None and self.clock != "wall":
+            raise BadInput("--join needs --clock wall: a lockstep run cannot be joined midway")
 
 
 @dataclass(frozen=True)
@@ -163,6 +167,7 @@ class RunOptions:
     bridge: tuple[int, ...] = ()  # robots driven by an external bridge
     port: int | None = None  # the launcher's listen port (None: a free one)
     recording: RecordingOptions = field(default_factory=RecordingOptions)
+    restart: str | None = None  # supervisor policy: "agents" restarts a crashed agent (None: a crash ends the run)
 
     def __post_init__(self) -> None:
         check_clock(self.clock)
@@ -170,6 +175,21 @@ class RunOptions:
             raise BadInput(f"--lockstep-timeout {self.lockstep_timeout_s:g}: must be positive (s)")
         if self.port is not None and not 0 < self.port < 65536:
             raise BadInput(f"--port {self.port}: not a port number (1-65535)")
+        check_restart(self.restart, self.clock)
+
+
+RESTART_POLICIES = ("agents",)
+
+
+def check_restart(policy: str | None, clock: str) -> str | None:
+    """A supervisor policy (``--restart``): None or one of RESTART_POLICIES, wall clock only."""
+    if policy is None:
+        return None
+    if policy not in RESTART_POLICIES:
+        raise BadInput(f"--restart {policy!r}: expected one of {', '.join(RESTART_POLICIES)}")
+    if clock != "wall":
+        raise BadInput("--restart needs --clock wall: a process restarted into a lockstep run cannot catch up")
+    return policy
 
 
 @dataclass(frozen=True)
@@ -181,6 +201,9 @@ class StartOptions:
     clock: str = "wall"
     zenoh: ZenohOptions = field(default_factory=ZenohOptions)
     timeout_s: float = 60.0
+    # the run's scenario: when given, start carries its duration and rates (version 2); without it, a
+    # version 1 start leaves every process on its own scenario's duration
+    scenario: ScenarioChoice | None = None
 
     def __post_init__(self) -> None:
         check_clock(self.clock)

@@ -3,7 +3,12 @@
 Emulates every robot of the scenario (or those of ``--robots``) with fixed-step physics. Publishes
 each robot's sensor message at ``sensor_hz``, applies the latest command with zero-order hold
 (torques saturated at the robot's limit; velocity commands through an inner motor loop), and
-zeroes a robot's torques when no fresh command came for ``command_timeout_ms``.
+brakes a robot to rest when no fresh command came for ``command_timeout_ms`` (the watchdog).
+At the end of the run, on ``stop`` and when the launcher is gone (its token or its pipe), it halts:
+every robot brakes to rest (:meth:`PlantCore.halt`) and no command starts it again. The emulated
+robots exist only in this process, so the braking after the last step runs in simulated time,
+unpaced, before the process exits; ``halted``, ``halted_at_s`` and ``at_rest_s`` in its
+diagnostics say what happened.
 
 - wall clock: simulated time is locked to the real clock (t = wall - t0). The loop wakes at every
   sensor instant and whenever a command arrives; it integrates up to the command's arrival
@@ -24,7 +29,7 @@ from typing import Any
 
 import numpy as np
 
-from formation.errors import BadInput, LockstepTimeout, PlantDiverged
+from formation.errors import BadInput, Diverged, LockstepTimeout, PlantDiverged
 from formation.messages import WheelCommand
 from formation.net import wire
 from formation.net.inbox import Arrival
@@ -69,15 +74,20 @@ class PlantProcess:
         self.commands_wrong_robot = 0
         self.samples_published = 0
         self._events_logged = 0
+        self.run_end_s: float | None = None  # simulated time the run ended (before the final braking)
+        self.diverged: dict[str, Any] | None = None
 
     # ------------------------------------------------------------ shared pieces
     def _publish_samples(self) -> None:
         bad = self.core.diverged()
         if bad:
             raise PlantDiverged(
-                f"plant: the state of robot(s) {', '.join(map(str, bad))} is no longer finite at "
-                f"t = {self.core.t_s:.3f} s: the control went unstable (see the robots' last "
-                "commands); stopping the run"
+                f"plant: the state of robot(s) {', '.join(map(str, bad))} is no longer finite (or beyond "
+                f"the wire's ranges) at t = {self.core.t_s:.3f} s: the control went unstable (see the "
+                "robots' last commands); stopping the run",
+                robot=bad[0],
+                t_s=self.core.t_s,
+                what="state",
             )
         now = time.time()
         self.published_wall[self.core.step] = now
@@ -122,7 +132,10 @@ class PlantProcess:
             "role": self.shell.role,
             "clock": self.shell.clock,
             "robots": list(self.robots),
-            "sim_time_s": self.core.t_s,
+            "sim_time_s": self.run_end_s if self.run_end_s is not None else self.core.t_s,
+            "stop_reason": self.shell.stop_reason,
+            "launcher_lost": self.shell.launcher_lost,
+            "diverged": self.diverged,
             "samples_published": self.samples_published,
             "achieved_sensor_hz": (self.samples_published / elapsed_wall) if elapsed_wall else None,
             "overruns": self.overruns,
@@ -219,6 +232,21 @@ class PlantProcess:
                 next_diag = now + DIAG_PERIOD_S
 
     # ------------------------------------------------------------ ending
+    def halt(self, reason: str, max_s: float = 5.0) -> None:
+        """Brake every robot to rest (at most ``max_s`` of simulated time) and hold them: the end."""
+        core = self.core
+        if self.run_end_s is None:
+            self.run_end_s = core.t_s
+        core.halt(reason)
+        end = core.step + int(max_s * core.physics_hz)
+        while core.at_rest_s is None and core.step < end and core.diverged() == []:
+            core.advance(min(10, end - core.step))
+        self._log_events()
+        if core.at_rest_s is not None:
+            log.info("robots at rest %.3f s after the halt (%s)", core.at_rest_s - core.halted_at_s, reason)
+        else:
+            log.warning("robots not at rest %.1f s after the halt (%s)", max_s, reason)
+
     def save(self, elapsed_wall: float | None) -> None:
         if self.ground_truth_path is not None:
             self.ground_truth_path.parent.mkdir(parents=True, exist_ok=True)
@@ -243,11 +271,17 @@ def main(options: PlantOptions) -> int:
             if start is None:
                 return 0
             start_wall = start.t0_wall_s if shell.clock == "wall" else time.time()
-            if shell.clock == "lockstep":
-                plant.run_lockstep()
-            else:
-                plant.run_wall(start.t0_wall_s)
+            try:
+                if shell.clock == "lockstep":
+                    plant.run_lockstep()
+                else:
+                    plant.run_wall(start.t0_wall_s)
+            except Diverged as exc:
+                plant.diverged = exc.as_dict()
+                plant.halt(f"diverged: {exc}")
+                raise
             log.info("plant done at t = %.3f s (%s)", plant.core.t_s, shell.stop_reason or "end of run")
+            plant.halt(shell.stop_reason or "end of the run")
             return 0
         finally:
             plant.save(time.time() - start_wall if start_wall else None)

@@ -20,7 +20,7 @@ from collections import deque
 from collections.abc import Iterable
 from typing import Any, Protocol
 
-from formation.errors import LockstepTimeout
+from formation.errors import Diverged, LockstepTimeout
 from formation.messages import SensorSample, SharedState
 from formation.net import wire
 from formation.net.inbox import Arrival, Kind
@@ -28,6 +28,7 @@ from formation.net.shell import ProcessShell
 from formation.schedule import Schedule
 from formation.stats import percentile
 from formation.team import ControlStep
+from formation.team.divergence import check_step
 
 log = logging.getLogger("formation.control")
 
@@ -85,6 +86,7 @@ class ControlLoop:
         self.compute_s: deque[float] = deque(maxlen=100_000)
         self.t0: float | None = None  # wall clock: the run's start instant
         self.current_step = 0  # lockstep: the tick being waited for
+        self.diverged: dict[str, Any] | None = None  # what diverged (robot, t_s, what, message)
 
     # ------------------------------------------------------------ inputs
     def _plausible(self, arrival: Arrival) -> bool:
@@ -142,6 +144,12 @@ class ControlLoop:
         t0 = time.perf_counter()
         res = self.core.step(step)
         self.compute_s.append(time.perf_counter() - t0)
+        try:  # a law gone unstable stops the run now, loudly, instead of being refused by every receiver
+            check_step(res, self.role)
+        except Diverged as exc:
+            self.diverged = exc.as_dict()
+            self.send_diag("diag", {"role": self.role, "body": self.diagnostics()})
+            raise
         self.send_cmd("cmd", wire.command_fields(res.command, res.u))
         if self.sched.shares_at(k):
             self.send_share("share", wire.share_fields(res.share, res.rho))
@@ -250,7 +258,16 @@ class ControlLoop:
             },
             "rejected": dict(self.shell.bus.rejected),
             **self.core.diagnostics(),
+            **self._divergence_report(),
         }
+
+    def _divergence_report(self) -> dict[str, Any]:
+        """``diverged`` and its event (for metrics.json and the monitor's recording), once it happened."""
+        if self.diverged is None:
+            return {}
+        d = self.diverged
+        event = {"t_s": d["t_s"], "robot": d["robot"], "kind": "diverged", "text": d["message"]}
+        return {"diverged": d, "events": [*self.core.diagnostics().get("events", []), event]}
 
     def run(self) -> int:
         start = self.shell.wait_start()

@@ -10,6 +10,12 @@ Start barrier: each process declares its subscriptions, then a liveliness token,
 the launcher's ``start`` message. The message lists every role of the run; a process begins only
 when it has seen all their tokens on its own session, which guarantees it knows their
 subscriptions (declarations travel in order on a link), so nothing it publishes is lost.
+
+Loss of the team: a process whose run lists the launcher (contract version 2) stops when the
+launcher's liveliness token ``alive/launcher`` vanishes after it was seen, and, when started with
+``--parent-pipe`` (the launcher does so), when its standard input reaches end of file: the launcher
+holds the other end, so a launcher killed with SIGKILL leaves no process running. ``launcher_lost``
+then says why; the plant brakes its robots to rest on it.
 """
 
 from __future__ import annotations
@@ -18,6 +24,7 @@ import json
 import logging
 import os
 import signal
+import sys
 import threading
 import time
 from dataclasses import dataclass
@@ -49,9 +56,27 @@ START_TIMEOUT_S = 60.0
 
 @dataclass
 class StartInfo:
+    """The ``start`` message: version 2 adds the run's duration and rates (None from version 1)."""
+
     t0_wall_s: float  # wall-clock instant (epoch s) of step 0 in wall mode
     clock: str
     roles: list[str]
+    duration_s: float | None = None
+    physics_hz: int | None = None
+    sensor_hz: int | None = None
+    control_hz: int | None = None
+
+    @classmethod
+    def from_fields(cls, fields: dict[str, Any]) -> StartInfo:
+        return cls(
+            fields["t0_wall_s"],
+            fields["clock"],
+            list(fields["roles"]),
+            fields.get("duration_s"),
+            fields.get("physics_hz"),
+            fields.get("sensor_hz"),
+            fields.get("control_hz"),
+        )
 
 
 class ProcessShell:
@@ -69,6 +94,8 @@ class ProcessShell:
         self.clock = options.clock
         self.inbox = Inbox()
         self.stop_reason: str | None = None
+        self.launcher_lost: str | None = None  # why the launcher is known to be gone (None: it is not)
+        self._launcher_seen = False
         self._start: StartInfo | None = None
         self._alive: set[str] = set()
         self._alive_cond = threading.Condition()
@@ -79,6 +106,8 @@ class ProcessShell:
         self.bus.subscribe(self.bus.keys.start, "start", self._on_start)
         self.bus.subscribe(self.bus.keys.stop, "stop", self._on_stop)
         self.bus.watch_alive(self._on_alive)
+        if options.parent_pipe:
+            threading.Thread(target=self._watch_parent_pipe, name="parent-pipe", daemon=True).start()
 
     def __enter__(self) -> ProcessShell:
         return self
@@ -103,7 +132,7 @@ class ProcessShell:
 
     def _on_start(self, env: Envelope, fields: dict[str, Any]) -> None:
         with self._alive_cond:
-            self._start = StartInfo(fields["t0_wall_s"], fields["clock"], fields["roles"])
+            self._start = StartInfo.from_fields(fields)
             self._alive_cond.notify_all()
 
     def _on_stop(self, env: Envelope, fields: dict[str, Any]) -> None:
@@ -113,6 +142,26 @@ class ProcessShell:
         with self._alive_cond:
             (self._alive.add if alive else self._alive.discard)(role)
             self._alive_cond.notify_all()
+        if role == "launcher":
+            if alive:
+                self._launcher_seen = True
+            elif self._launcher_seen:
+                self._lose_launcher("its liveliness token vanished")
+
+    def _watch_parent_pipe(self) -> None:
+        """Block on standard input: end of file means the launcher (which holds the pipe) is gone."""
+        try:
+            while sys.stdin.buffer.read1(4096):
+                pass
+        except (OSError, ValueError):
+            pass
+        self._lose_launcher("its pipe closed")
+
+    def _lose_launcher(self, how: str) -> None:
+        if self.launcher_lost is None:
+            self.launcher_lost = how
+            log.warning("%s: the launcher is gone (%s); stopping", self.role, how)
+        self.request_stop(f"the launcher is gone ({how})")
 
     # ------------------------------------------------------------ start barrier
     def wait_start(self, timeout_s: float = START_TIMEOUT_S) -> StartInfo | None:
@@ -122,6 +171,13 @@ class ProcessShell:
         started with another clock than this process's.
         """
         self.bus.declare_alive()
+        join = self.options.join_t0_wall_s
+        if join is not None:  # restarted into a running run (the launcher's restart): no start barrier
+            log.info("%s rejoins the run started at %.3f", self.role, join)
+            admission = getattr(self.bus, "admission", None)
+            if admission is not None:  # the plausibility checks need the run's t0 too
+                admission.started(join, None)
+            return StartInfo(join, self.clock, [])
         log.info("%s ready, waiting for start", self.role)
         deadline = time.monotonic() + timeout_s
         with self._alive_cond:

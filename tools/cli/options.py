@@ -103,6 +103,20 @@ def add_process_options(p: argparse.ArgumentParser) -> None:
         metavar="S",
         help=f"lockstep: fail when an input is missing this long (default {LOCKSTEP_TIMEOUT_S:g} s)",
     )
+    p.add_argument(
+        "--parent-pipe",
+        action="store_true",
+        help="stop when standard input closes (formation run holds the other end: a killed launcher leaves "
+        "no process behind)",
+    )
+    p.add_argument(
+        "--join",
+        type=float,
+        default=None,
+        metavar="T0",
+        help="rejoin a wall-clock run already started at epoch time T0, without the start barrier "
+        "(how formation run restarts a process)",
+    )
 
 
 def add_recording_options(p: argparse.ArgumentParser) -> None:
@@ -193,6 +207,13 @@ def add_run_arguments(p: argparse.ArgumentParser) -> None:
         metavar="PORT",
         help="the launcher's Zenoh listen port on 127.0.0.1 (default: a free one); others connect to it",
     )
+    p.add_argument(
+        "--restart",
+        default=None,
+        choices=["agents"],
+        help="supervisor policy: agents: an agent that crashes is started again and rejoins the team "
+        "(fresh memory and gains) instead of ending the run (wall clock only)",
+    )
     add_recording_options(p)
 
 
@@ -202,6 +223,13 @@ def add_start_arguments(p: argparse.ArgumentParser) -> None:
     add_clock_option(p)
     add_zenoh_options(p)
     p.add_argument("--timeout", type=float, default=60.0, metavar="S", help="give up after S seconds (default 60)")
+    p.add_argument(
+        "--scenario",
+        default=None,
+        metavar="NAME|FILE",
+        help="the run's scenario: start then carries its duration and rates (contract version 2)",
+    )
+    p.add_argument("--duration", type=float, default=None, metavar="S", help="with --scenario: the run length")
 
 
 # ---------------------------------------------------------------- builders
@@ -242,6 +270,8 @@ def process_options(args: argparse.Namespace) -> ProcessOptions:
         zenoh=zenoh_options(args),
         out=args.out,
         lockstep_timeout_s=args.lockstep_timeout,
+        parent_pipe=getattr(args, "parent_pipe", False),
+        join_t0_wall_s=getattr(args, "join", None),
     )
 
 
@@ -276,9 +306,13 @@ def run_options(args: argparse.Namespace) -> RunOptions:
         bridge=robot_ids(args.bridge, "--bridge") if args.bridge else (),
         port=args.port,
         recording=recording_options(args),
+        restart=args.restart,
     )
 
 
 def start_options(args: argparse.Namespace) -> StartOptions:
     roles = tuple(r.strip() for r in args.roles.split(",") if r.strip())
-    return StartOptions(args.namespace, roles, args.clock, zenoh_options(args), args.timeout)
+    scenario = None
+    if args.scenario is not None or args.duration is not None:
+        scenario = ScenarioChoice(source=args.scenario or "paper-100hz", duration_s=args.duration)
+    return StartOptions(args.namespace, roles, args.clock, zenoh_options(args), args.timeout, scenario)

@@ -27,15 +27,28 @@ from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any
 
-from formation.errors import EXIT_INTERRUPTED, EXIT_OK, BadInput, RunFailed
+from formation.errors import EXIT_INTERRUPTED, EXIT_OK, BadInput, Diverged, RunFailed
 from formation.net.bus import Bus, make_config
 from formation.net.ports import LOOPBACK, free_port
 from formation.net.shell import role_file
-from formation.options import RecordingOptions
+from formation.options import RecordingOptions, check_restart
 from formation.scenario import Scenario
 
 from .barrier import READY_TIMEOUT_S, START_DELAY_S, RoleWatch, start_run
 from .merge import merge_results
+from .safety import (
+    check_out_dir,
+    check_port_free,
+    divergence_of,
+    divergence_text,
+    ended_early,
+    exit_code,
+    other_launcher,
+    refusal,
+    start_v2_fields,
+    summary_line,
+)
+from .supervisor import Supervisor, popen_child
 
 __all__ = ["Launcher", "default_out", "free_port", "start_run"]
 
@@ -50,6 +63,7 @@ class Child:
     proc: subprocess.Popen | None = None
     tail: deque = field(default_factory=lambda: deque(maxlen=20))
     reader: threading.Thread | None = None
+    log_mode: str = "w"  # "a" once restarted: the log goes on
 
     @property
     def name(self) -> str:
@@ -69,6 +83,7 @@ class Launcher:
         listen_port: int | None = None,
         lockstep_timeout_s: float | None = None,
         recording: RecordingOptions | None = None,
+        restart: str | None = None,
     ):
         """``extra_args``: more command-line arguments per role (``agent/3``) or kind (``agent``);
         ``lockstep_timeout_s`` (None: the processes' default) and ``recording`` (None: the default,
@@ -81,6 +96,12 @@ class Launcher:
         self.extra_args = extra_args or {}
         self.lockstep_timeout_s = lockstep_timeout_s
         self.recording = recording if recording is not None else RecordingOptions()
+        self.restart = check_restart(restart, clock)  # supervisor policy (None: a crash ends the run)
+        if scenario.process_faults and clock != "wall":
+            raise BadInput(
+                f"{scenario.source}: process_faults need --clock wall (in lockstep a frozen or restarted "
+                "process cannot keep up with a clock the plant owns)"
+            )
         self.children: list[Child] = []
         # Robots whose plant is not emulated here: a bridge (or any process) declares the role
         # plant/<ids> itself; the emulator handles the rest.
@@ -93,6 +114,10 @@ class Launcher:
         self.port = listen_port or free_port()
         self.failure: str | None = None
         self.monitor_failure: str | None = None
+        self.diverged: dict[str, Any] | None = None  # robot, t_s, what, message of a divergence
+        self.refused: str | None = None  # another launcher holds the namespace
+        self.supervisor: Supervisor | None = None  # process faults and restarts (wall clock, after start)
+        self._port_given = listen_port is not None
         self.interrupted = False
         self._print_lock = threading.Lock()
 
@@ -114,6 +139,7 @@ class Launcher:
             f"tcp/{LOOPBACK}:{self.port}",
             "--out",
             str(self.out),
+            "--parent-pipe",  # a launcher that dies closes the pipe: its children stop
         ]
         if sub == "agent":
             argv += ["--robot", rest[0]]
@@ -144,20 +170,21 @@ class Launcher:
         child.log_path.parent.mkdir(parents=True, exist_ok=True)
         # Each child gets its own process group, so a Ctrl-C in the terminal reaches the launcher only
         # and the launcher decides the order of shutdown.
-        child.proc = subprocess.Popen(
-            child.argv,
-            stdout=subprocess.PIPE,
-            stderr=subprocess.STDOUT,
-            stdin=subprocess.DEVNULL,
-            env=env,
-            start_new_session=True,
-        )
+        child.proc = popen_child(child.argv, env)
         child.reader = threading.Thread(target=self._pump, args=(child,), daemon=True)
         child.reader.start()
 
+    def respawn(self, child: Child) -> None:
+        """Start ``child`` again (its argv already says how it joins); its log goes on."""
+        if child.reader is not None:
+            child.reader.join(timeout=1.0)
+        child.log_mode = "a"
+        self._spawn(child)
+
     def _pump(self, child: Child) -> None:
-        with open(child.log_path, "w", encoding="utf-8") as log:
-            for raw in child.proc.stdout:
+        proc = child.proc
+        with open(child.log_path, child.log_mode, encoding="utf-8") as log:
+            for raw in proc.stdout:
                 line = raw.decode("utf-8", "replace").rstrip("\n")
                 log.write(line + "\n")
                 log.flush()
@@ -177,11 +204,15 @@ class Launcher:
             where = f"tcp/{LOOPBACK}:{self.port}"
             self.say(f"waiting for {', '.join(self.external_roles())} (started elsewhere) on {where}")
 
+        watch = RoleWatch(bus)
+
         def abort() -> bool:
             self._check_children(before_start=True)
-            return bool(self.failure or self.interrupted)
+            if "launcher" in watch.alive:  # ours is declared only after this wait: this one is another's
+                self.refused = refusal(self.namespace)
+            return bool(self.failure or self.interrupted or self.refused)
 
-        missing = RoleWatch(bus).wait(want, READY_TIMEOUT_S, abort)
+        missing = watch.wait(want, READY_TIMEOUT_S, abort)
         if missing and self.failure is None and not self.interrupted:
             self.failure = f"not ready after {READY_TIMEOUT_S:g} s: {', '.join(sorted(missing))}"
 
@@ -190,8 +221,14 @@ class Launcher:
         done = True
         for c in self.children:
             rc = c.proc.poll()
-            if rc is None:
+            if rc is None or (self.supervisor is not None and self.supervisor.waiting(c)):
                 done = False
+            elif rc != 0 and self.supervisor is not None and self.supervisor.handles(c, rc):
+                done = done and c.proc.poll() is not None  # restarted: running again
+            elif rc == Diverged.exit_code and self.diverged is None and self.failure is None:
+                c.reader.join(timeout=1.0)
+                self.diverged = divergence_of(self, c)
+                self.failure = divergence_text(c, self.diverged)
             elif rc != 0 and c.role == "monitor" and not before_start:
                 # The monitor commands nothing: the robots carry on without it. The run still ends
                 # as failed (its recording and metrics are incomplete); metrics come from the plant.
@@ -230,7 +267,9 @@ class Launcher:
 
     # ------------------------------------------------------------ the run
     def run(self) -> int:
-        self.out.mkdir(parents=True, exist_ok=True)
+        check_out_dir(self.out)
+        if self._port_given:
+            check_port_free(self.port)
         (self.out / "scenario.toml").write_text(self.scenario.to_toml())
         self.children = [Child(r, self._argv(r), self.out / "logs" / f"{role_file(r)}.log") for r in self.roles()]
         old = {s: signal.signal(s, self._on_sigint) for s in (signal.SIGINT, signal.SIGTERM)}
@@ -245,13 +284,17 @@ class Launcher:
             for s, h in old.items():
                 signal.signal(s, h)
         wall = time.time() - t_start
+        if self.refused:
+            raise BadInput(self.refused)
+        if self.failure is None and not self.interrupted:
+            self.failure = ended_early(self)  # a stop (forged or not) or a lost launcher is no "ok"
+            if self.failure:
+                self.say(f"FAILED: {self.failure}")
         metrics = self.merge_results(wall)
         if metrics is not None:
-            idx = metrics["indices"]["paper"]
-            self.say(
-                f"RMSE {idx['RMSE']:.4f}  ISE {idx['ISE']:.1f}  IAE {idx['IAE']:.1f}  final E "
-                f"{metrics['final_E']:.4f} m -> {self.out}/metrics.json"
-            )
+            self.say(summary_line(metrics, self.out))
+        if exit_code(self) is not None:
+            return exit_code(self)
         if self.failure or self.monitor_failure:
             return RunFailed.exit_code
         if self.interrupted:
@@ -262,6 +305,9 @@ class Launcher:
         """Spawn, wait for every token, start, watch; a failure or Ctrl-C sends ``stop``."""
         send_start = bus.publisher(bus.keys.start, realtime=False)
         send_stop = bus.publisher(bus.keys.stop, realtime=False)
+        if other_launcher(bus):
+            self.refused = refusal(self.namespace)
+            return
         for c in self.children:
             self._spawn(c)
         self.say(
@@ -269,29 +315,41 @@ class Launcher:
             f"{self.scenario.duration_s:g} s of {self.scenario.name} with {self.scenario.controller}"
         )
         self._wait_ready(bus)
+        if self.refused:
+            return
         if self.failure is None and not self.interrupted:
+            # declared before start (start lists it): every process stops when it vanishes
+            bus.declare_alive()
             t0 = time.time() + (START_DELAY_S if self.clock == "wall" else 0.0)
             send_start(
                 "start",
                 {
                     "t0_wall_s": t0,
                     "clock": self.clock,
-                    "roles": [c.role for c in self.children] + self.external_roles(),
+                    "roles": [c.role for c in self.children] + self.external_roles()
+                    + ["launcher"],
+                    **start_v2_fields(self.scenario),
                 },
             )
             self.say("started")
+            if self.clock == "wall":
+                self.supervisor = Supervisor(self, t0, bus.publisher(bus.keys.diag("launcher"), realtime=False))
             self._watch(t0)
         if self.interrupted:
             self.say("interrupted: stopping every process")
             send_stop("stop", {"reason": "interrupted"})
         elif self.failure:
             self.say(f"FAILED: {self.failure}")
-            send_stop("stop", {"reason": "a process failed"})
+            send_stop("stop", {"reason": self.failure.splitlines()[0]})
+        else:
+            send_stop("stop", {"reason": "end"})
 
     def _watch(self, t0: float) -> None:
         s = self.scenario
         wall_limit = t0 + s.duration_s + 30.0 if self.clock == "wall" else None
         while True:
+            if self.supervisor is not None:
+                self.supervisor.poll()
             if self._check_children():
                 return
             if self.failure:

@@ -13,6 +13,8 @@ import numpy as np
 from formation.results import RunRecord, finite_or_null
 from formation.scenario import Scenario
 
+from .safety import run_exit
+
 if TYPE_CHECKING:
     from .launcher import Launcher
 
@@ -66,8 +68,10 @@ def merge_results(launcher: Launcher, wall_s: float) -> dict[str, Any] | None:
         "clock": launcher.clock,
         "namespace": launcher.namespace,
         "wall_time_s": wall_s,
-        "exit": "failed" if failure else ("interrupted" if launcher.interrupted else "ok"),
+        "exit": run_exit(launcher),  # "ok" only for a run that reached its end with every process
         "failure": failure,
+        "diverged": launcher.diverged,
+        "restarts": dict(launcher.supervisor.restarts) if launcher.supervisor is not None else {},
     }
     period_ms = 1000.0 / launcher.scenario.rates.sensor_hz
     # a hiccup is not a verdict: more than 1 % of the samples late by a period, or a p99 lateness of a
@@ -102,8 +106,10 @@ def merge_results(launcher: Launcher, wall_s: float) -> dict[str, Any] | None:
         "stale_policy": launcher.scenario.agent.stale_policy,
         "sample_period_s": 1.0 / launcher.scenario.rates.sensor_hz,
     }
+    launcher_events = launcher.supervisor.events if launcher.supervisor is not None else []
     metrics["events"] = sorted(
-        (ev for d in diag.values() for ev in (d.get("events") or [])), key=lambda ev: ev.get("t_s", 0.0)
+        [*(ev for d in diag.values() for ev in (d.get("events") or [])), *launcher_events],
+        key=lambda ev: ev.get("t_s") if isinstance(ev.get("t_s"), (int, float)) else 0.0,
     )
     path.write_text(json.dumps(finite_or_null(metrics), indent=2) + "\n")
     return metrics
