@@ -38,8 +38,26 @@ class RobotParams:
     disturbance_bound: float = 0.025
     # Wheel torques are saturated at +-this value by the plant; inf means no limit.
     max_torque_Nm: float = math.inf
+    # The base's own limits (inf: none). A velocity-commanded robot enforces them itself (set-points
+    # clipped, the speed loop's acceleration limited); in torque mode nothing enforces them, and the
+    # run's hardware report says how far the motion went beyond them.
+    max_speed_mps: float = math.inf  # |v| of the axle centre
+    max_yaw_rate_radps: float = math.inf  # |omega|
+    max_wheel_speed_mps: float = math.inf  # rim speed of either wheel, |v +- R omega|
+    max_linear_accel_mps2: float = math.inf  # |v'|
+    max_yaw_accel_radps2: float = math.inf  # |omega'|
+    # Time constant of the base's own wheel-speed loop in velocity mode (first-order lag; 0: none).
+    speed_loop_time_constant_s: float = 0.02
 
-    INFINITE_OK: ClassVar[tuple[str, ...]] = ("max_torque_Nm",)
+    INFINITE_OK: ClassVar[tuple[str, ...]] = (
+        "max_torque_Nm",
+        "max_speed_mps",
+        "max_yaw_rate_radps",
+        "max_wheel_speed_mps",
+        "max_linear_accel_mps2",
+        "max_yaw_accel_radps2",
+    )
+    LIMIT_KEYS: ClassVar[tuple[str, ...]] = INFINITE_OK
 
     @property
     def yaw_inertia(self) -> float:
@@ -71,7 +89,13 @@ class RobotParams:
             self.disturbance_bound,
             "must be >= 0 and finite",
         )
-        require(self.max_torque_Nm > 0.0, where, "max_torque_Nm", self.max_torque_Nm, "must be > 0 (inf: no limit)")
+        for key in self.LIMIT_KEYS:
+            value = getattr(self, key)
+            require(value > 0.0, where, key, value, "must be > 0 (inf: no limit)")
+        tau = self.speed_loop_time_constant_s
+        require(
+            tau >= 0.0 and math.isfinite(tau), where, "speed_loop_time_constant_s", tau, "must be >= 0 and finite"
+        )
 
 
 @dataclass(frozen=True)
@@ -87,6 +111,12 @@ class ParamArrays:
     mass_kg: np.ndarray
     yaw_inertia: np.ndarray
     max_torque_Nm: np.ndarray
+    max_speed_mps: np.ndarray
+    max_yaw_rate_radps: np.ndarray
+    max_wheel_speed_mps: np.ndarray
+    max_linear_accel_mps2: np.ndarray
+    max_yaw_accel_radps2: np.ndarray
+    speed_loop_time_constant_s: np.ndarray
 
     @classmethod
     def stack(cls, params: list[RobotParams]) -> ParamArrays:
@@ -100,6 +130,12 @@ class ParamArrays:
                     "mass_kg",
                     "yaw_inertia",
                     "max_torque_Nm",
+                    "max_speed_mps",
+                    "max_yaw_rate_radps",
+                    "max_wheel_speed_mps",
+                    "max_linear_accel_mps2",
+                    "max_yaw_accel_radps2",
+                    "speed_loop_time_constant_s",
                 )
             }
         )

@@ -90,6 +90,8 @@ class PlantSettings:
 
 
 STALE_POLICIES = ("hold", "extrapolate", "absent")
+# what an agent sends its robot: wheel torques, or body velocity set-points for the robot's own speed loop
+COMMAND_MODES = ("torque", "velocity")
 
 
 @dataclass(frozen=True)
@@ -112,6 +114,8 @@ class AgentSettings:
     # |u| of the formation law is capped at this (m/s^2; inf: no cap): an effort budget for fair
     # comparisons between laws, and a bound on what an unstable law can ask of the robot
     max_accel_mps2: float = math.inf
+    # "torque" or "velocity" (formation.velocity_command); a robot's own table may say otherwise
+    command: str = "torque"
 
     INFINITE_OK: ClassVar[tuple[str, ...]] = ("max_accel_mps2",)
 
@@ -134,6 +138,12 @@ class AgentSettings:
         require(self.stop_decel_mps2 > 0, where, "stop_decel_mps2", self.stop_decel_mps2, "must be > 0")
         require(self.stop_gain_per_s > 0, where, "stop_gain_per_s", self.stop_gain_per_s, "must be > 0")
         require(self.max_accel_mps2 > 0, where, "max_accel_mps2", self.max_accel_mps2, "must be > 0 (inf: no cap)")
+        _check_command(self.command, where)
+
+
+def _check_command(value: Any, where: str) -> None:
+    known = ", ".join(COMMAND_MODES)
+    require(value in COMMAND_MODES, where, "command", value, f"unknown command mode (known: {known})")
 
 
 @dataclass(frozen=True)
@@ -143,6 +153,7 @@ class LeaderSpec:
     params: RobotParams
     reference: SinusoidReference
     tracking: TrackingGains
+    command: str | None = None  # "torque" | "velocity"; None: [agent] command
 
 
 @dataclass(frozen=True)
@@ -152,6 +163,7 @@ class FollowerSpec:
     offset_m: tuple[float, float]  # f_i: desired head position relative to the leader's
     hears: tuple[int, ...]  # robots whose shared state this follower receives (the leader's id too)
     params: RobotParams
+    command: str | None = None  # "torque" | "velocity"; None: [agent] command
 
 
 @dataclass(frozen=True)
@@ -190,6 +202,11 @@ class Scenario:
 
     def params(self, robot: int) -> RobotParams:
         return self.leader.params if robot == self.leader.id else self.follower(robot).params
+
+    def command(self, robot: int) -> str:
+        """What robot ``robot``'s controller sends: "torque" or "velocity" (its table, else [agent])."""
+        spec = self.leader if robot == self.leader.id else self.follower(robot)
+        return spec.command if spec.command is not None else self.agent.command
 
     def initial_pose(self, robot: int) -> tuple[float, float, float]:
         return self.leader.initial_pose if robot == self.leader.id else self.follower(robot).initial_pose
@@ -277,6 +294,14 @@ def _robot_params(table: dict, defaults: RobotParams, where: str) -> RobotParams
     return from_table(RobotParams, {**as_table(defaults), **overrides}, where)
 
 
+def _robot_command(table: dict, where: str) -> str | None:
+    if "command" not in table:
+        return None
+    value = coerce(str, table["command"], where, "command")
+    _check_command(value, where)
+    return value
+
+
 def _pose(value: Any, where: str, key: str) -> tuple[float, float, float]:
     pose = coerce(tuple[float, float, float], value, where, key)
     for v in pose:
@@ -320,7 +345,9 @@ def parse(data: dict, source: str) -> Scenario:
 
     where = f"{source}: leader"
     lt = check_keys(
-        required(data, "leader", source), ("id", "initial_pose", "reference", "tracking", *_PARAM_KEYS), where
+        required(data, "leader", source),
+        ("id", "initial_pose", "reference", "tracking", "command", *_PARAM_KEYS),
+        where,
     )
     leader = LeaderSpec(
         id=coerce(int, required(lt, "id", where), where, "id"),
@@ -328,6 +355,7 @@ def parse(data: dict, source: str) -> Scenario:
         params=_robot_params(lt, robot, where),
         reference=from_table(SinusoidReference, lt.get("reference", {}), f"{where}.reference"),
         tracking=from_table(TrackingGains, lt.get("tracking", {}), f"{where}.tracking"),
+        command=_robot_command(lt, where),
     )
 
     ftables = required(data, "followers", source)
@@ -337,7 +365,7 @@ def parse(data: dict, source: str) -> Scenario:
     seen = {leader.id: "leader"}
     for k, ft in enumerate(ftables):
         where = f"{source}: followers[{k}]"
-        check_keys(ft, ("id", "initial_pose", "offset_m", "hears", *_PARAM_KEYS), where)
+        check_keys(ft, ("id", "initial_pose", "offset_m", "hears", "command", *_PARAM_KEYS), where)
         fid = coerce(int, required(ft, "id", where), where, "id")
         if fid in seen:
             fail(where, "id", fid, f"duplicate robot id (already used by the {seen[fid]})")
@@ -354,6 +382,7 @@ def parse(data: dict, source: str) -> Scenario:
                 offset,
                 hears,
                 _robot_params(ft, robot, where),
+                _robot_command(ft, where),
             )
         )
     poses: dict[tuple[float, float], str] = {tuple(leader.initial_pose[:2]): "the leader"}
@@ -490,7 +519,13 @@ def dump_toml(s: Scenario) -> str:
         return {k: v for k, v in as_table(p).items() if base[k] != v}
 
     out += [""] + _toml_table(
-        "leader", {"id": s.leader.id, "initial_pose": s.leader.initial_pose, **overrides(s.leader.params)}
+        "leader",
+        {
+            "id": s.leader.id,
+            "initial_pose": s.leader.initial_pose,
+            **({"command": s.leader.command} if s.leader.command is not None else {}),
+            **overrides(s.leader.params),
+        },
     )
     out += _toml_table("leader.reference", as_table(s.leader.reference))
     out += _toml_table("leader.tracking", as_table(s.leader.tracking))
@@ -503,6 +538,7 @@ def dump_toml(s: Scenario) -> str:
                 "initial_pose": f.initial_pose,
                 "offset_m": f.offset_m,
                 "hears": f.hears,
+                **({"command": f.command} if f.command is not None else {}),
                 **overrides(f.params),
             },
         )

@@ -178,7 +178,28 @@ class Adfoftsmc(FormationLaw):
         u = (coupling - w_frac) / self.kappa
         rho_now = self.rho.copy()
         self._adapt(s, neighbour_abs_s)
+        self._last = (u, rho_now)  # for actuator_limited
         return LawOutput(u=u, u_shared=u, S=s, rho=rho_now)
+
+    def actuator_limited(self, u_applied: np.ndarray) -> None:
+        """Anti-windup while the actuator is saturated (no effect on a step that was not cut).
+
+        - rho: on an axis whose u was cut, the adaptation of this step may not raise rho (leakage may
+          still lower it): a larger gain cannot get more out of a saturated robot.
+        - the memory of D^(1-a)_RL w: its newest sample is replaced by the w that gives the realised
+          u (back-calculation, as for a PI's integrator), so the memory holds what the robot did and
+          no stored excess comes back as a kick when the saturation ends. (The Caputo memory of e
+          holds measurements, which cannot wind up.)
+        """
+        u, rho_before = self._last
+        cut = np.abs(np.asarray(u_applied) - u) > 1e-12 * (1.0 + np.abs(u))
+        if not cut.any():
+            return
+        self.rho = np.where(cut, np.minimum(self.rho, rho_before), self.rho)
+        if not self.integer_order:
+            # u = (coupling - D w) / kappa, and D weighs the newest sample by h^-q (w_0 = 1)
+            delta_w = -self.kappa * (np.asarray(u_applied) - u) * self.h ** (1.0 - self.gains.order)
+            _amend_newest(self._rl, delta_w)
 
     def _adapt(self, s: np.ndarray, neighbour_abs_s: np.ndarray) -> None:
         g = self.gains
@@ -188,3 +209,9 @@ class Adfoftsmc(FormationLaw):
             return
         drive = np.maximum(np.abs(s) - self.eps, 0.0) - g.leakage * self.rho
         self.rho = np.minimum(np.maximum(self.rho + self.h * g.gamma * drive, 0.0), g.rho_max)
+
+
+def _amend_newest(op: GrunwaldLetnikov, delta: np.ndarray) -> None:
+    """Add ``delta`` to the newest sample ``op`` holds (every memory kind keeps it in its exact window)."""
+    newest_first = op._sum._history.newest_first()  # a view of the buffer (fractional.py has no public setter)
+    newest_first[:, 0] += delta

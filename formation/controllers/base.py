@@ -38,6 +38,15 @@ class FormationLaw(ABC):
     def step(self, e: np.ndarray, edot: np.ndarray, coupling: np.ndarray, neighbour_abs_s: np.ndarray) -> LawOutput:
         """Advance one control period and return the control."""
 
+    def actuator_limited(self, u_applied: np.ndarray) -> None:  # noqa: B027 (a no-op by default)
+        """The robot realises ``u_applied`` (m/s^2) instead of the ``u`` the last :meth:`step` returned.
+
+        Called after a step whose u was cut: by the effort budget, the torque limit, or the speed
+        and acceleration limits of a velocity-commanded robot. A law with integrators or adaptive
+        gains corrects them here so that they do not wind up while the actuator is saturated; a law
+        without internal state has nothing to do (the default).
+        """
+
 
 def sig(x: np.ndarray, power: float) -> np.ndarray:
     """|x|^power sign(x): the odd power that stays real for negative x (numpy's x**(7/9) is NaN)."""

@@ -247,7 +247,11 @@ def share_from(f: dict[str, Any]) -> SharedState:
 
 
 def command_fields(c: WheelCommand, u: np.ndarray | None = None) -> dict[str, Any]:
-    out = {"robot": c.robot, "step": c.step, "t_s": c.t_s, "mode": "torque", "tau": c.tau.tolist()}
+    out: dict[str, Any] = {"robot": c.robot, "step": c.step, "t_s": c.t_s, "mode": c.mode}
+    if c.mode == "velocity" and c.velocity is not None:
+        out["v_mps"], out["omega_radps"] = float(c.velocity[0]), float(c.velocity[1])
+    else:
+        out["mode"], out["tau"] = "torque", c.tau.tolist()
     if u is not None:
         out["u"] = u.tolist()
     return out

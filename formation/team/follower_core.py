@@ -10,9 +10,10 @@ import numpy as np
 
 from ..controllers import make_law
 from ..formation_error import local_formation_error
-from ..messages import NO_PATH, SensorSample, SharedState, WheelCommand
-from ..robot import head_velocity, torques_for_acceleration
+from ..messages import NO_PATH, SensorSample, SharedState
+from ..robot import head_velocity
 from ..scenario import Scenario
+from .actuation import actuate, rest_command
 from .common import EVENTS_KEPT, add_event
 from .control_step import ControlStep, idle_step
 from .receiver import Receiver
@@ -48,6 +49,8 @@ class FollowerCore(Receiver):
         self.stopped_steps = 0
         self.safe_stops = 0
         self.saturated_steps = 0  # steps where max_accel_mps2 capped the law's u
+        self.command_mode = scenario.command(robot)  # "torque" | "velocity"
+        self.limited_steps: dict[str, int] = {}  # steps where a limit of the robot cut u, per limit
         self.stale_used = {j: 0 for j in self.hears}
         self.unused = {j: 0 for j in self.hears}  # too old (or stale under "absent")
 
@@ -87,7 +90,9 @@ class FollowerCore(Receiver):
         sample = self.sample
         if sample is None:  # not one sensor sample yet: nothing is known, command nothing
             self.waiting_steps += 1
-            return idle_step(self.robot, step, now)
+            idle = idle_step(self.robot, step, now)
+            idle.command = rest_command(self.robot, step, now, self.command_mode)
+            return idle
         state = sample.state
         z = state[:2].copy()
         v = head_velocity(state, self.params.head_offset_m)
@@ -114,17 +119,22 @@ class FollowerCore(Receiver):
         e, edot = local_formation_error(z, v, self.offset, nbrs, lead)
         self.law.kappa = float(len(usable))  # kappa_i = d_i + b_i over the inputs actually used
         out = self.law.step(e, edot, coupling, abs_s)
+        shared_is_u = out.u_shared is out.u
+        law_u = out.u
         cap = self.settings.max_accel_mps2
         if cap < math.inf:
             norm = math.hypot(out.u[0], out.u[1])
             if norm > cap:  # the effort budget: scale, keeping the direction
-                shared_is_u = out.u_shared is out.u
                 out.u = out.u * (cap / norm)
-                if shared_is_u:  # neighbours couple to what this robot really does
-                    out.u_shared = out.u
                 self.saturated_steps += 1
-        tau = torques_for_acceleration(state, out.u, self.params)
-        command = WheelCommand(self.robot, step, now, tau)
+        act = actuate(self.robot, step, now, state, out.u, self.params, self.command_mode, self.h)
+        for name in act.limited:
+            self.limited_steps[name] = self.limited_steps.get(name, 0) + 1
+        if act.u_applied is not law_u:  # cut by the budget or the robot's limits: no wind-up
+            self.law.actuator_limited(act.u_applied)
+        if shared_is_u:  # neighbours couple to what this robot really does
+            out.u_shared = act.u_applied
+        command = act.command
         # Hop counts can only grow along a cycle cut off from the leader ("count to infinity"); past
         # the number of robots no simple path exists, so the cycle learns it has no path.
         my_hops = 1 + min(hops)
@@ -163,8 +173,7 @@ class FollowerCore(Receiver):
         norm = math.hypot(u[0], u[1])
         if norm > s.stop_decel_mps2:
             u = u * (s.stop_decel_mps2 / norm)
-        tau = torques_for_acceleration(sample.state, u, self.params)
-        command = WheelCommand(self.robot, step, now, tau)
+        command = actuate(self.robot, step, now, sample.state, u, self.params, self.command_mode, self.h).command
         # In its very first share a follower announces its distance in the graph, so the team starts
         # together instead of one hop at a time; after that, no path means NO_PATH (a silent leader is
         # noticed downstream within two control periods).
@@ -181,6 +190,8 @@ class FollowerCore(Receiver):
             "stopped_steps": self.stopped_steps,
             "safe_stops": self.safe_stops,
             "saturated_steps": self.saturated_steps,
+            "command": self.command_mode,
+            "limited_steps": dict(self.limited_steps),
             "stale_used": {str(j): n for j, n in self.stale_used.items()},
             "unused_inputs": {str(j): n for j, n in self.unused.items()},
             "out_of_order": self.out_of_order,

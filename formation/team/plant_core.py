@@ -24,10 +24,12 @@ from ..faults import FaultInjector
 from ..messages import SensorSample, WheelCommand
 from ..robot import ParamArrays, head_velocity, rk4_step, torques_for_acceleration
 from ..scenario import Scenario
+from ..velocity_command import clip_setpoint, lag_increment
 from .common import EVENTS_KEPT, SIZE_BYTES, add_event
 from .divergence import check_state
 
-VELOCITY_LOOP_GAIN = 50.0  # rad/s: bandwidth of the emulated motor controller for velocity commands
+# (unused since the velocity mode models the base's speed loop: RobotParams.speed_loop_time_constant_s)
+VELOCITY_LOOP_GAIN = 50.0
 _DISTURBANCE_BLOCK = 1024  # physics steps of disturbance drawn at once (per robot)
 BRAKE_GAIN_PER_S = 50.0  # braking: u = -gain * v_head (capped at brake_decel_mps2), at the physics rate
 AT_REST_MPS = 0.01  # head speed below which a braking robot counts as at rest (for the reports)
@@ -63,6 +65,7 @@ class PlantCore:
         self.step = 0
         self._row = {r: k for k, r in enumerate(self.robots)}
         self._velocity_targets: dict[int, tuple[float, float]] = {}  # row -> (v_mps, omega_radps)
+        self._velocity_refs: dict[int, tuple[float, float]] = {}  # row -> the speed loop's reference
         self.injector = FaultInjector(scenario.network, scenario.seed)
         self.watchdog_steps = max(1, int(round(scenario.plant.command_timeout_ms / 1000.0 * scenario.rates.physics_hz)))
         self.last_command_step = np.zeros(len(self.robots), dtype=np.int64)
@@ -135,22 +138,45 @@ class PlantCore:
         return applied
 
     def set_velocity(self, robot: int, v_mps: float, omega_radps: float) -> None:
-        """Track body velocities from now on, as a real robot's motor controller would.
+        """Track body velocities from now on, as a real base's own speed loop would.
 
-        An inner proportional loop at the physics rate (bandwidth ``VELOCITY_LOOP_GAIN`` rad/s)
-        turns the velocity error into wheel torques through Mbar and Bbar (eq. 8).
+        The set-points are clipped to the robot's speed and rim-speed limits
+        (:func:`~formation.velocity_command.clip_setpoint`); a reference follows them through the
+        first-order lag ``speed_loop_time_constant_s`` with the acceleration limits
+        (:func:`~formation.velocity_command.lag_increment`, the model the agents invert), and the
+        motor servo makes the measured velocities reach that reference at every physics step
+        (deadbeat, through Mbar and Bbar of eq. 8, torques saturated at ``max_torque_Nm``). The
+        disturbance therefore moves the velocities for one physics step only, on the yaw rate as on
+        the forward speed: a geared servo is stiff, and the paper's disturbance on a 32 g robot
+        (210 rad/s^2 of yaw) would otherwise swamp any set-point.
         """
-        self._velocity_targets[self._row[robot]] = (float(v_mps), float(omega_radps))
+        k = self._row[robot]
+        if k not in self._velocity_targets:  # from torque mode or rest: the reference starts at the state
+            self._velocity_refs[k] = (float(self.states[k, 3]), float(self.states[k, 4]))
+        self._velocity_targets[k] = clip_setpoint(float(v_mps), float(omega_radps), self._robot_params[k])
 
     def _velocity_torques(self) -> None:
-        p = self.params
-        for k, (v_d, w_d) in self._velocity_targets.items():
-            a_v = VELOCITY_LOOP_GAIN * (v_d - self.states[k, 3])
-            a_w = VELOCITY_LOOP_GAIN * (w_d - self.states[k, 4])
-            total = p.wheel_radius_m[k] * p.mass_kg[k] * a_v
-            diff = p.wheel_radius_m[k] * p.yaw_inertia[k] * a_w / p.half_width_m[k]
+        p, h = self.params, self.h
+        for k, (v_sp, w_sp) in self._velocity_targets.items():
+            rp = self._robot_params[k]
+            v, w = float(self.states[k, 3]), float(self.states[k, 4])
+            if not (math.isfinite(v) and math.isfinite(w)):
+                continue
+            v_ref, w_ref = self._velocity_refs[k]
+            tau_s = rp.speed_loop_time_constant_s
+            v_ref += lag_increment(v_sp - v_ref, tau_s, rp.max_linear_accel_mps2, h)
+            w_ref += lag_increment(w_sp - w_ref, tau_s, rp.max_yaw_accel_radps2, h)
+            r, big_r, m, yaw = p.wheel_radius_m[k], p.half_width_m[k], p.mass_kg[k], p.yaw_inertia[k]
+            total = r * m * (v_ref - v) / h
+            diff = r * yaw * (w_ref - w) / (h * big_r)
+            wanted = np.array([0.5 * (total + diff), 0.5 * (total - diff)])
             limit = p.max_torque_Nm[k]
-            self.tau[k] = np.minimum(np.maximum([0.5 * (total + diff), 0.5 * (total - diff)], -limit), limit)
+            applied = np.minimum(np.maximum(wanted, -limit), limit)
+            if (applied != wanted).any():  # the servo saturates: its reference waits for the robot
+                v_ref = v + h * (applied[0] + applied[1]) / (r * m)
+                w_ref = w + h * big_r * (applied[0] - applied[1]) / (r * yaw)
+            self._velocity_refs[k] = (v_ref, w_ref)
+            self.tau[k] = applied
 
     def _brake(self, k: int) -> None:
         """Robot row ``k`` brakes from now on: velocity set-point zero, or the braking torques."""
