@@ -18,7 +18,7 @@ import dataclasses
 from pathlib import Path
 from typing import TYPE_CHECKING, Any
 
-from .errors import EXIT_INTERRUPTED, BadInput, RunFailed
+from .errors import EXIT_INTERRUPTED, BadInput, Diverged, RunFailed
 from .options import RecordingOptions, ScenarioChoice
 from .results import RunRecord
 from .scenario import Scenario
@@ -72,12 +72,14 @@ def run(
     port: int | None = None,
     recording: RecordingOptions | None = None,
     echo: bool = True,
+    restart: str | None = None,
 ) -> Path:
     """Run the team as processes over Zenoh on 127.0.0.1 (``formation run``); returns the run directory.
 
     ``clock`` "wall" (real time) or "lockstep" (deterministic, equal to :func:`simulate`). Raises
-    RunFailed when a process failed (the directory then holds what was written) and KeyboardInterrupt
-    when interrupted.
+    RunFailed when a process failed (the directory then holds what was written), Diverged when the
+    control diverged, and KeyboardInterrupt when interrupted. ``restart="agents"``: an agent that
+    crashes is started again instead of ending the run (wall clock).
     """
     from .tools.launcher.launcher import Launcher, default_out
 
@@ -93,10 +95,14 @@ def run(
         listen_port=port,
         lockstep_timeout_s=lockstep_timeout_s,
         recording=recording,
+        restart=restart,
     )
     code = launcher.run()
     if code == EXIT_INTERRUPTED:
         raise KeyboardInterrupt
+    if code == Diverged.exit_code:  # exit 4: robot and time in the message, "exit": "diverged" in metrics.json
+        d = launcher.diverged or {}
+        raise Diverged(f"run in {out_dir} {launcher.failure}", robot=d.get("robot"), t_s=d.get("t_s"))
     if code:
         raise RunFailed(f"run in {out_dir} failed: {launcher.failure or launcher.monitor_failure}")
     return out_dir

@@ -42,6 +42,7 @@ from formation.team import PlantCore
 log = logging.getLogger("formation.plant")
 
 DIAG_PERIOD_S = 1.0
+END_OF_RUN = "end of the run"
 PUBLISHED_KEPT = 4096  # sensor steps whose publication instant is kept for loop-latency matching
 
 
@@ -237,7 +238,10 @@ class PlantProcess:
         core = self.core
         if self.run_end_s is None:
             self.run_end_s = core.t_s
+        self._log_events()
         core.halt(reason)
+        if reason == END_OF_RUN:  # the normal end is no warning
+            self._events_logged = len(core.events)
         end = core.step + int(max_s * core.physics_hz)
         while core.at_rest_s is None and core.step < end and core.diverged() == []:
             core.advance(min(10, end - core.step))
@@ -281,7 +285,7 @@ def main(options: PlantOptions) -> int:
                 plant.halt(f"diverged: {exc}")
                 raise
             log.info("plant done at t = %.3f s (%s)", plant.core.t_s, shell.stop_reason or "end of run")
-            plant.halt(shell.stop_reason or "end of the run")
+            plant.halt(shell.stop_reason or END_OF_RUN)
             return 0
         finally:
             plant.save(time.time() - start_wall if start_wall else None)

@@ -24,7 +24,6 @@ import json
 import logging
 import os
 import signal
-import sys
 import threading
 import time
 from dataclasses import dataclass
@@ -150,10 +149,10 @@ class ProcessShell:
 
     def _watch_parent_pipe(self) -> None:
         """Block on standard input: end of file means the launcher (which holds the pipe) is gone."""
-        try:
-            while sys.stdin.buffer.read1(4096):
+        try:  # the raw descriptor: a buffered reader's lock would block the interpreter's exit
+            while os.read(0, 4096):
                 pass
-        except (OSError, ValueError):
+        except OSError:
             pass
         self._lose_launcher("its pipe closed")
 

@@ -1,7 +1,10 @@
 """The start barrier: wait until every role's liveliness token is up, then publish ``start``.
 
 :class:`RoleWatch` is used by the launcher (``formation run``) and by ``formation start`` (the
-barrier alone, for processes started by hand).
+barrier alone, for processes started by hand). ``formation start`` is the run's launcher role: it
+declares ``alive/launcher`` before ``start`` (which lists it), stays until every process of the run
+has gone, then publishes ``stop`` (``"end"``). Killing it stops the run (the processes stop, the
+robots brake), as killing ``formation run`` does.
 """
 
 from __future__ import annotations
@@ -10,7 +13,8 @@ import threading
 import time
 from collections.abc import Callable
 
-from formation.errors import EXIT_OK, RunFailed
+from formation.errors import EXIT_OK, BadInput, RunFailed
+from formation.net import wire
 from formation.net.bus import Bus
 from formation.options import StartOptions
 
@@ -42,6 +46,12 @@ class RoleWatch:
                 self._cond.wait(0.1)
             return set(roles) - self.alive
 
+    def wait_gone(self, roles: set[str]) -> None:
+        """Block until none of ``roles`` has a token any more (the run's processes have all ended)."""
+        with self._cond:
+            while roles & self.alive:
+                self._cond.wait(0.5)
+
 
 def start_run(options: StartOptions) -> int:
     """``formation start``: for processes started by hand, wait for their tokens and start the run.
@@ -50,16 +60,35 @@ def start_run(options: StartOptions) -> int:
     in ``options.roles`` has declared its liveliness token. Returns the exit code (the roles that
     never came are printed).
     """
+    from .safety import other_launcher, refusal, start_v2_fields
+
     roles = list(options.roles)
+    scenario = options.scenario.load() if options.scenario is not None else None
     with Bus("launcher", options.namespace, options.zenoh.config()) as bus:
+        if other_launcher(bus):
+            raise BadInput(refusal(options.namespace))
         watch = RoleWatch(bus)
-        send_start = bus.publisher(bus.keys.start, realtime=False)
+        send_stop = bus.publisher(bus.keys.stop, realtime=False)
         missing = watch.wait(set(roles), options.timeout_s)
         if missing:
             print(f"[start] not ready after {options.timeout_s:g} s: {', '.join(sorted(missing))}")
             return RunFailed.exit_code
+        bus.declare_alive()  # before start, which lists it: the processes stop when it vanishes
         t0 = time.time() + (START_DELAY_S if options.clock == "wall" else 0.0)
-        send_start("start", {"t0_wall_s": t0, "clock": options.clock, "roles": roles})
-        time.sleep(0.5)  # let the message leave before the session closes
+        fields = {"t0_wall_s": t0, "clock": options.clock, "roles": [*roles, "launcher"]}
+        if scenario is not None:
+            fields.update(start_v2_fields(scenario))
+            version = wire.SENT_VERSION
+        else:  # without the scenario's duration and rates, only a version 1 start is complete
+            version = 1
+        bus.session.put(bus.keys.start, wire.encode("start", "launcher", 1, fields, version=version))
         print(f"[start] started {len(roles)} processes in namespace {options.namespace} ({options.clock} clock)")
+        reason = "interrupted"  # unless every process ends by itself (Ctrl-C: KeyboardInterrupt)
+        try:
+            watch.wait_gone(set(roles))
+            reason = "end"
+        finally:
+            send_stop("stop", {"reason": reason})
+            time.sleep(0.3)  # let the message leave before the session closes
+        print("[start] every process has ended")
         return EXIT_OK

@@ -69,6 +69,7 @@ def _cmd_run(args: argparse.Namespace) -> int:
         bridge=o.bridge,
         port=o.port,
         recording=o.recording,
+        restart=o.restart,
     )
     return 0
 
