@@ -104,12 +104,17 @@ class Outcome:
 
 
 def process(
-    files: Iterable[Path], names: set[str] | None = None, check: bool = False, include_slow: bool = True
+    files: Iterable[Path],
+    names: set[str] | None = None,
+    check: bool = False,
+    include_slow: bool = True,
+    report: Callable[[Outcome], None] | None = None,
 ) -> list[Outcome]:
     """Regenerate (or, with ``check``, only compare) the marked tables of ``files``.
 
     ``names``: only these tables; ``include_slow=False`` skips generators registered as slow. A
-    generator used by several blocks runs once.
+    generator used by several blocks runs once. ``report`` is called with each outcome as soon as
+    it is known (slow tables take minutes). A file is rewritten once all its tables are generated.
     """
     from . import generators  # noqa: F401  (registers the generators)
 
@@ -139,6 +144,8 @@ def process(
                     )
                 )
             outcomes.append(Outcome(path, b.name, b.line, changed, diff))
+            if report is not None:
+                report(outcomes[-1])
             new_text += [text[pos : b.start], fresh]
             pos = b.end
         new_text.append(text[pos:])

@@ -40,15 +40,18 @@ def _cmd_docs_tables(args: argparse.Namespace) -> int:
             where = ", ".join(placed.get(name, [])) or "not placed in any doc"
             print(f"{name:28s} {'slow' if spec.slow else 'cheap':5s} {where}  ({spec.doc})")
         return 0
+
+    def say(o) -> None:
+        state = ("differs" if args.check else "regenerated") if o.changed else "up to date"
+        print(f"{o.path}:{o.line}: table {o.name}: {state}", flush=True)
+
+    only = set(args.only) if args.only else None
     try:
-        outcomes = process(files, set(args.only) if args.only else None, check=args.check, include_slow=not args.cheap)
+        outcomes = process(files, only, check=args.check, include_slow=not args.cheap, report=say)
     except DocsTableError as exc:
         print(f"formation docs-tables: {exc}", file=sys.stderr)
         return 2
     differing = [o for o in outcomes if o.changed]
-    for o in outcomes:
-        state = ("differs" if args.check else "regenerated") if o.changed else "up to date"
-        print(f"{o.path}:{o.line}: table {o.name}: {state}")
     if args.check and differing:
         for o in differing:
             print(o.diff, file=sys.stderr)
