@@ -53,8 +53,23 @@ class ZenohOptions:
     listen: tuple[str, ...] = ()
     connect: tuple[str, ...] = ()
     config_file: Path | None = None
+    tls_dir: Path | None = None  # mutual TLS + the run's access policy, certificates from this directory
 
-    def config(self) -> zenoh.Config:
+    def __post_init__(self) -> None:
+        if self.tls_dir is not None and self.config_file is not None:
+            raise BadInput("give --tls-dir or --zenoh-config, not both")
+
+    def config(
+        self, role: str | None = None, namespace: str | None = None, scenario: Scenario | None = None
+    ) -> zenoh.Config:
+        """The session's ``zenoh.Config``; with ``tls_dir``, the secure one of ``role`` in a run of
+        ``scenario`` in ``namespace`` (:func:`formation.net.secure.session_config`)."""
+        if self.tls_dir is not None:
+            from .net.secure import session_config
+
+            if role is None or namespace is None or scenario is None:
+                raise BadInput("--tls-dir needs the role, namespace and scenario of the process")
+            return session_config(role, namespace, scenario, self.tls_dir, self.listen, self.connect)
         from .net.bus import make_config
 
         return make_config(self.listen, self.connect, self.config_file)

@@ -148,6 +148,7 @@ class PlantProcess:
             "loop_latency_ms_max": max(loop) if loop else None,
             "commands_wrong_robot": self.commands_wrong_robot,
             "rejected": dict(self.shell.bus.rejected),
+            "rejected_by_sender": self.shell.bus.rejected_by_sender(),
             **self.core.diagnostics(),
         }
 
@@ -158,6 +159,7 @@ class PlantProcess:
         sched, core = self.sched, self.core
         for instant in sched.instants():
             core.advance(instant.step - core.step)
+            self.shell.bus.admission.known_step(core.step)  # before the messages that let commands of it come
             self._log_events()
             if self.shell.stopping:
                 return

@@ -6,6 +6,7 @@ from collections import Counter
 from collections.abc import Callable
 from typing import Any
 
+from formation.net.admission import Admission
 from formation.net.bus import Keys
 from formation.net.inbox import Arrival, Inbox, Kind
 from formation.net.shell import ProcessShell
@@ -29,8 +30,11 @@ class FakeBus:
     def subscribe(self, key: str, expect: str, handler: Callable) -> None:
         self.subscribed[key] = (expect, handler)
 
-    def reject(self, reason: str, detail: str) -> None:
+    def reject(self, reason: str, detail: str, sender: str | None = None) -> None:
         self.rejected[reason] += 1
+
+    def rejected_by_sender(self) -> dict[str, dict[str, int]]:
+        return {}
 
     def watch_alive(self, on_change: Callable) -> None:
         pass
@@ -49,6 +53,7 @@ class FakeShell:
         self.options = ProcessOptions(clock=clock, lockstep_timeout_s=lockstep_timeout_s)
         self.inbox = Inbox()
         self.bus = FakeBus()
+        self.bus.admission = Admission(scenario, clock, role)  # the loops tell it the schedule's state
         self.stop_reason: str | None = None
 
     @property

@@ -11,8 +11,6 @@ from __future__ import annotations
 
 import json
 import logging
-import threading
-import time
 from collections import Counter
 from collections.abc import Callable, Iterable
 from pathlib import Path
@@ -21,8 +19,25 @@ from typing import Any
 import zenoh
 
 from . import wire
+from .admission import Admission, Rejections
+from .wire_schema import Reason
 
 log = logging.getLogger("formation.net.bus")
+
+# What a valid message can weigh (bytes): the hot types are a few hundred, a start lists the roles,
+# a diag carries counters and recent events. Anything larger is refused before decoding.
+MAX_BYTES = {"sensor": 2048, "cmd": 2048, "share": 2048, "clock": 1024, "start": 65536, "stop": 4096}
+DEFAULT_MAX_BYTES = 1 << 20
+# Every message is a msgpack map: fixmap (0x80-0x8f), map 16 (0xde) or map 32 (0xdf)
+MAP_FIRST_BYTES = frozenset([*range(0x80, 0x90), 0xDE, 0xDF])
+
+
+def _garbage_detail(payload: bytes, expect: str, limit: int) -> str:
+    if not payload:
+        return "empty payload"
+    if len(payload) > limit:
+        return f"{len(payload)} bytes, more than any valid {expect} ({limit})"
+    return f"not a msgpack map (first byte 0x{payload[0]:02x})"
 
 
 class Keys:
@@ -87,8 +102,9 @@ class Bus:
     """One process's session: typed publishers, validated subscriptions, readiness tokens.
 
     Subscription handlers run on Zenoh's threads; they receive ``(envelope, fields)`` of messages
-    that passed validation. Rejected messages are counted per reason (``rejected``) and logged
-    (at most once a second per reason), never raised. A context manager: ``with Bus(...) as bus:``
+    that passed validation and admission. Rejected messages are counted per reason and sender
+    (``rejections``) and logged rate-limited (:class:`~formation.net.admission.Rejections`), never
+    raised. A context manager: ``with Bus(...) as bus:``
     closes the session on every exit.
     """
 
@@ -98,9 +114,8 @@ class Bus:
         zenoh.init_log_from_env_or("error")
         self.session = zenoh.open(config)
         self._seq: Counter[str] = Counter()
-        self.rejected: Counter[str] = Counter()
-        self._last_reject_log: dict[str, float] = {}
-        self._lock = threading.Lock()
+        self.rejections = Rejections(role)
+        self.admission: Admission | None = None  # the run's plausibility checks (set by the shell)
         self._subscribers: list[Any] = []
         self._token = None
         self._closed = False
@@ -135,36 +150,56 @@ class Bus:
 
     # ------------------------------------------------------------ subscribing
     def subscribe(self, key: str, expect: str, handler: Callable[[wire.Envelope, dict[str, Any]], None]) -> None:
-        """Deliver every valid message of type ``expect`` on ``key`` to ``handler``."""
+        """Deliver every valid, admitted message of type ``expect`` on ``key`` to ``handler``.
+
+        On Zenoh's thread, cheapest refusal first: the size and the first byte (a message is a
+        msgpack map), then decoding (:func:`formation.net.wire.decode`), then the run's
+        plausibility checks (``admission``, when the process's shell attached one; without it only
+        the ``robot`` field is checked against the key). Every refusal is counted, none raised.
+        """
+        limit = MAX_BYTES.get(expect, DEFAULT_MAX_BYTES)
+        fixed_key = key if "*" not in key else None  # a wildcard: the sample's own key is needed
+        count = self.rejections.count
 
         def on_sample(sample: zenoh.Sample) -> None:
-            key = str(sample.key_expr)
-            try:
-                env, fields = wire.decode(sample.payload.to_bytes(), expect)
-            except wire.WireError as exc:
-                self.reject(exc.reason, f"{key}: {exc}")
+            payload = sample.payload.to_bytes()
+            k = fixed_key or str(sample.key_expr)
+            if not payload or payload[0] not in MAP_FIRST_BYTES or len(payload) > limit:
+                count(Reason.GARBAGE, None, f"{k}: {_garbage_detail(payload, expect, limit)}")
                 return
-            # a message about robot N travels on robot/N/...: anything else is rejected
-            robot = fields.get("robot")
-            if robot is not None and f"/robot/{robot}/" not in key:
-                self.reject("wrong_robot", f"{key}: message says robot {robot}")
+            try:
+                env, fields = wire.decode(payload, expect)
+                admission = self.admission
+                if admission is not None:
+                    admission.check(k, expect, env, fields)
+                else:
+                    # a message about robot N travels on robot/N/...: anything else is rejected
+                    robot = fields.get("robot")
+                    if robot is not None and f"/robot/{robot}/" not in k:
+                        raise wire.WireError(Reason.WRONG_ROBOT, f"message says robot {robot}", env.sender)
+            except wire.WireError as exc:
+                count(exc.reason, exc.sender, f"{k}: {exc.detail}")
                 return
             try:
                 handler(env, fields)
             except Exception as exc:  # a handler bug must not kill Zenoh's thread: counted, logged
-                log.debug("%s: handler of %s raised", self.role, key, exc_info=True)
-                self.reject("handler_error", f"{key}: {type(exc).__name__}: {exc}")
+                log.debug("%s: handler of %s raised", self.role, k, exc_info=True)
+                count(Reason.HANDLER_ERROR, env.sender, f"{k}: {type(exc).__name__}: {exc}")
 
         self._subscribers.append(self.session.declare_subscriber(key, on_sample))
 
-    def reject(self, reason: str, detail: str) -> None:
-        """Count (and at most once a second per reason, log) a message dropped as invalid."""
-        with self._lock:
-            self.rejected[reason] += 1
-            now = time.monotonic()
-            if now - self._last_reject_log.get(reason, -10.0) >= 1.0:
-                self._last_reject_log[reason] = now
-                log.warning("rejected message (%s, %d so far): %s", reason, self.rejected[reason], detail)
+    def reject(self, reason: str, detail: str, sender: str | None = None) -> None:
+        """Count (and, rate-limited, log) a message dropped as invalid by the process itself."""
+        self.rejections.count(reason, sender, detail)
+
+    @property
+    def rejected(self) -> Counter[str]:
+        """Rejections so far per reason (live: copy it with ``dict()``)."""
+        return self.rejections.by_reason
+
+    def rejected_by_sender(self) -> dict[str, dict[str, int]]:
+        """Rejections so far per sender (``?``: not readable) and reason."""
+        return self.rejections.senders()
 
     # ------------------------------------------------------------ readiness
     def declare_alive(self) -> None:

@@ -150,6 +150,7 @@ class ControlLoop:
             self.diverged = exc.as_dict()
             self.send_diag("diag", {"role": self.role, "body": self.diagnostics()})
             raise
+        self.shell.bus.admission.known_step(step)  # before the command that lets the plant go on
         self.send_cmd("cmd", wire.command_fields(res.command, res.u))
         if self.sched.shares_at(k):
             self.send_share("share", wire.share_fields(res.share, res.rho))
@@ -257,6 +258,7 @@ class ControlLoop:
                 for j, a in self.ages.items()
             },
             "rejected": dict(self.shell.bus.rejected),
+            "rejected_by_sender": self.shell.bus.rejected_by_sender(),
             **self.core.diagnostics(),
             **self._divergence_report(),
         }

@@ -33,6 +33,7 @@ from typing import Any
 from ..errors import BadInput, LockstepTimeout
 from ..options import ProcessOptions
 from ..scenario import Scenario
+from .admission import Admission
 from .bus import Bus
 from .inbox import Arrival, Inbox, Kind
 from .wire import Envelope
@@ -101,7 +102,8 @@ class ProcessShell:
         # kept after close(): a SIGINT of the teardown that comes while files are written only sets the flag
         for sig in (signal.SIGINT, signal.SIGTERM):
             signal.signal(sig, self._on_signal)
-        self.bus = Bus(role, options.namespace, options.zenoh.config())
+        self.bus = Bus(role, options.namespace, options.zenoh.config(role, options.namespace, self.scenario))
+        self.bus.admission = Admission(self.scenario, self.clock, role)  # every receiver's plausibility checks
         self.bus.subscribe(self.bus.keys.start, "start", self._on_start)
         self.bus.subscribe(self.bus.keys.stop, "stop", self._on_stop)
         self.bus.watch_alive(self._on_alive)
@@ -132,6 +134,7 @@ class ProcessShell:
     def _on_start(self, env: Envelope, fields: dict[str, Any]) -> None:
         with self._alive_cond:
             self._start = StartInfo.from_fields(fields)
+            self.bus.admission.started(fields["t0_wall_s"], fields.get("duration_s"))
             self._alive_cond.notify_all()
 
     def _on_stop(self, env: Envelope, fields: dict[str, Any]) -> None:

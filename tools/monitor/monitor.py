@@ -328,6 +328,7 @@ class Monitor:
                 "incomplete_samples": self.incomplete_samples,
                 "incomplete_ticks": self.incomplete_ticks,
                 "rejected": dict(self.shell.bus.rejected),
+                "rejected_by_sender": self.shell.bus.rejected_by_sender(),
                 "share_latency_to_monitor_ms": lat,
                 "sample_lag_ms_p50": percentile(lag_ms, 50),
                 "sample_lag_ms_p99": percentile(lag_ms, 99),
