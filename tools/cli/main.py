@@ -6,12 +6,16 @@ processes' ``main(options)``. Options are defined in :mod:`formation.tools.cli.o
 from __future__ import annotations
 
 import argparse
+import os
 import sys
 from collections.abc import Callable, Sequence
 
 from formation.config import ScenarioError
 from formation.errors import EXIT_INTERRUPTED, BadInput, FormationError
 from formation.tools.cli.options import add_scenario_options, scenario_choice
+from formation.tools.cli.parser import OneLineParser
+
+EXIT_BROKEN_PIPE = 141  # 128 + SIGPIPE, what a shell reports for `cmd | head` when cmd is killed by it
 
 DESCRIPTION = """\
 Distributed formation control of wheeled robots (ADFOFTSMC and two baselines), run in one
@@ -80,26 +84,28 @@ def _cmd_scenario(args: argparse.Namespace) -> int:
 
 def _cmd_simulate(args: argparse.Namespace) -> int:
     from formation import api
+    from formation.outdir import prepare_out
+    from formation.tools.analysis.conventions import console_line
     from formation.tools.cli.progress import Progress
 
     s = load_scenario(args)
+    prepare_out(args.out, args.overwrite)
     record = api.simulate(s, Progress(f"simulate {s.name} {s.controller}"))
     m = record.save(args.out)
+    (args.out / "scenario.toml").write_text(s.to_toml())  # the run's own scenario, beside its results
     if args.rerun:
         from formation.tools.recording.recording import record_run
 
         record_run(record, args.out / "recording.rrd")
-    idx = m["indices"]["paper"]
-    print(
-        f"{s.controller}: RMSE {idx['RMSE']:.4f}  ISE {idx['ISE']:.1f}  IAE {idx['IAE']:.1f}  "
-        f"final E {m['final_E']:.4f} m  -> {args.out}/metrics.json"
-    )
+    print(f"{s.controller}: {console_line(m)}  -> {args.out}/metrics.json")
     return 0
 
 
 def _cmd_reproduce(args: argparse.Namespace) -> int:
+    from formation.outdir import prepare_out
     from formation.tools.experiments.reproduce import reproduce
 
+    prepare_out(args.out, args.overwrite)
     return reproduce(
         args.out, duration_s=args.duration, seed=args.seed, scenario_name=args.scenario, budget_mps2=args.budget
     )
@@ -107,7 +113,11 @@ def _cmd_reproduce(args: argparse.Namespace) -> int:
 
 def _cmd_sweep(args: argparse.Namespace) -> int:
     from formation import api
+    from formation.outdir import prepare_out
+    from formation.tools.experiments.sweep import holds_results_of, load_spec
 
+    spec = load_spec(args.spec)  # a bad spec is named before anything is written
+    prepare_out(args.out, args.overwrite, resumable=lambda out: holds_results_of(out, spec))
     api.sweep(
         args.spec, args.out, args.clock, networked=args.networked, jobs=args.jobs, rerun=args.rerun, dask=args.dask
     )
@@ -150,13 +160,14 @@ def _cmd_bench(args: argparse.Namespace) -> int:
 # Commands defined in their own module under formation.tools.cli.commands: each module has
 # ``register(sub) -> dict[str, handler]`` that adds its subparsers (heavy imports inside handlers,
 # so that ``formation --help`` stays fast).
+OVERWRITE_HELP = "clear a non-empty DIR first (without it, a non-empty DIR is refused: runs are never mixed)"
 COMMAND_MODULES: tuple[str, ...] = ("router", "certs", "analysis", "docs", "ros2", "tune")
 
 
 def build_parser() -> argparse.ArgumentParser:
     from pathlib import Path
 
-    parser = argparse.ArgumentParser(
+    parser = OneLineParser(
         prog="formation", description=DESCRIPTION, formatter_class=argparse.RawDescriptionHelpFormatter
     )
     sub = parser.add_subparsers(dest="command", required=True, metavar="COMMAND")
@@ -198,6 +209,7 @@ def build_parser() -> argparse.ArgumentParser:
     add_scenario_options(p, "paper")
     p.add_argument("--out", type=Path, required=True, metavar="DIR", help="output directory")
     p.add_argument("--rerun", action="store_true", help="also write DIR/recording.rrd (the monitor's layout)")
+    p.add_argument("--overwrite", action="store_true", help=OVERWRITE_HELP)
     commands["simulate"] = _cmd_simulate
 
     p = sub.add_parser(
@@ -217,6 +229,7 @@ def build_parser() -> argparse.ArgumentParser:
         metavar="MPS2",
         help="cap every law's |u| at this (m/s^2): compare the laws under one effort budget",
     )
+    p.add_argument("--overwrite", action="store_true", help=OVERWRITE_HELP)
     commands["reproduce"] = _cmd_reproduce
 
     from formation.tools.cli.commands import processes
@@ -244,6 +257,11 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--networked", action="store_true", help="lockstep: run every point as processes over Zenoh")
     p.add_argument("--jobs", type=int, default=None, metavar="N", help="parallel runs (default: number of cores)")
     p.add_argument("--rerun", action="store_true", help="also write DIR/runs/<point>/recording.rrd for every run")
+    p.add_argument(
+        "--overwrite",
+        action="store_true",
+        help="clear DIR first (without it, DIR must be empty or hold this spec's earlier results, which are kept)",
+    )
     p.add_argument(
         "--dask",
         default=None,
@@ -299,9 +317,16 @@ def build_parser() -> argparse.ArgumentParser:
 
 
 def main(argv: Sequence[str] | None = None) -> int:
-    parser = build_parser()
-    args = parser.parse_args(argv)
-    return run_command(args)
+    try:
+        parser = build_parser()
+        args = parser.parse_args(argv)
+        return run_command(args)
+    except BrokenPipeError:
+        # `formation bench core | head -1`: the reader left. Not an error of ours: no traceback, and
+        # stdout goes to /dev/null so that the interpreter's final flush does not raise again.
+        devnull = os.open(os.devnull, os.O_WRONLY)
+        os.dup2(devnull, sys.stdout.fileno())
+        return EXIT_BROKEN_PIPE
 
 
 def run_command(args: argparse.Namespace) -> int:

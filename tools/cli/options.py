@@ -28,7 +28,8 @@ from formation.options import (
 
 def add_scenario_options(p: argparse.ArgumentParser, default: str = "paper-100hz") -> None:
     """--scenario, --controller, --duration, --seed and the fault options: every command that runs a team."""
-    from formation.controllers import LAWS
+    from formation.controllers import law_names
+    from formation.tools.cli.parser import law_argument
 
     p.add_argument(
         "--scenario",
@@ -36,7 +37,13 @@ def add_scenario_options(p: argparse.ArgumentParser, default: str = "paper-100hz
         metavar="NAME|FILE",
         help=f"built-in scenario name (paper, paper-100hz) or a TOML file (default: {default})",
     )
-    p.add_argument("--controller", default=None, choices=list(LAWS), help="formation law (default: the scenario's)")
+    p.add_argument(
+        "--controller",
+        default=None,
+        type=law_argument,
+        metavar="LAW",
+        help=f"formation law: {', '.join(law_names())}, or a module:Class path (default: the scenario's)",
+    )
     p.add_argument("--duration", type=float, default=None, metavar="S", help="run length in seconds")
     p.add_argument("--seed", type=int, default=None, metavar="N", help="seed of the disturbances and faults")
     add_fault_options(p)
@@ -213,6 +220,9 @@ def add_run_arguments(p: argparse.ArgumentParser) -> None:
         choices=["agents"],
         help="supervisor policy: agents: an agent that crashes is started again and rejoins the team "
         "(fresh memory and gains) instead of ending the run (wall clock only)",
+    )
+    p.add_argument(
+        "--overwrite", action="store_true", help="clear a non-empty --out DIR first (without it, one is refused)"
     )
     add_recording_options(p)
 

@@ -7,7 +7,8 @@ import time
 
 
 class Progress:
-    """Call with (done, total); prints ``label  42%  6.3/15.0 s  [2.1 s]``."""
+    """Call with (done, total); prints ``label  42%  6.3/15.0 s  [2.1 s]``, or for a count (any unit but
+    seconds) ``sweep  25%  43/171 runs  [80.2 s]``."""
 
     def __init__(self, label: str, unit: str = "s", stream=None):
         self.label, self.unit = label, unit
@@ -27,7 +28,11 @@ class Progress:
             return
         self._last_pct = pct
         elapsed = time.monotonic() - self.start
-        line = f"{self.label}  {pct:3d}%  {done:.1f}/{total:.1f} {self.unit}  [{elapsed:.1f} s]"
+        line = f"{self.label}  {pct:3d}%  {self._amount(done)}/{self._amount(total)} {self.unit}  [{elapsed:.1f} s]"
         end = "\n" if (finished or not self.tty) else ""
         self.stream.write(("\r" if self.tty else "") + line + end)
         self.stream.flush()
+
+    def _amount(self, x: float) -> str:
+        """Seconds with a decimal; a count (runs, trials) as the whole number it is."""
+        return f"{x:.1f}" if self.unit == "s" else f"{x:.0f}"

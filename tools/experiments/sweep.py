@@ -109,6 +109,13 @@ def load_spec(path: Path) -> SweepSpec:
     base = coerce(str, data.get("base", "paper-100hz"), where, "base")
     if base not in scenario_mod.BUILTIN:
         candidate = (Path(path).parent / base).resolve()
+        if not candidate.is_file():
+            fail(
+                where,
+                "base",
+                base,
+                f"neither a built-in scenario ({', '.join(scenario_mod.BUILTIN)}) nor a file ({candidate})",
+            )
         base = str(candidate)
     duration = data.get("duration_s")
     if duration is not None:
@@ -152,8 +159,24 @@ def load_spec(path: Path) -> SweepSpec:
         require("start_s" in outage and "end_s" in outage, w, "", outage, "needs start_s and end_s")
     spec = SweepSpec(Path(path), base, duration, controllers, seeds, tuple(grids), outage)
     # the base scenario must load, and the outage must be valid for it
-    point_scenario(scenario_mod.load(base), spec, Point(controllers[0], seeds[0], (), outage=outage is not None))
+    try:
+        base_scenario = scenario_mod.load(base)
+    except ScenarioError as exc:
+        raise ScenarioError(f"{where}: base = {data.get('base')!r}: {exc}") from None
+    point_scenario(base_scenario, spec, Point(controllers[0], seeds[0], (), outage=outage is not None))
     return spec
+
+
+def holds_results_of(out: Path, spec: SweepSpec) -> bool:
+    """True when ``out`` is this spec's sweep directory (a run of one of its points, or its summary):
+    a sweep resumes there; any other non-empty directory is refused (formation.outdir)."""
+    summary = Path(out) / "summary.json"
+    try:
+        if json.loads(summary.read_text()).get("spec") == str(spec.source):
+            return True
+    except (OSError, ValueError, AttributeError):
+        pass
+    return any((Path(out) / "runs" / p.id / "metrics.json").exists() for p in spec.points())
 
 
 def point_scenario(base: Scenario, spec: SweepSpec, point: Point) -> Scenario:

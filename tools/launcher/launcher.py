@@ -36,6 +36,7 @@ from formation.scenario import Scenario
 
 from .barrier import READY_TIMEOUT_S, START_DELAY_S, RoleWatch, start_run
 from .merge import merge_results
+from .preflight import check_pacing
 from .safety import (
     check_out_dir,
     check_port_free,
@@ -267,6 +268,7 @@ class Launcher:
 
     # ------------------------------------------------------------ the run
     def run(self) -> int:
+        check_pacing(self.scenario, self.clock, len(self.roles()), self.say)  # refuse what cannot be paced
         check_out_dir(self.out)
         if self._port_given:
             check_port_free(self.port)

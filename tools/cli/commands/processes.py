@@ -60,6 +60,10 @@ def _cmd_run(args: argparse.Namespace) -> int:
 
     o = cli_options.run_options(args)
     scenario = o.scenario.load()  # a bad scenario is rejected before any process starts
+    if o.out is not None:  # never mix two runs in one directory (the default one is always new)
+        from formation.outdir import prepare_out
+
+        prepare_out(o.out, getattr(args, "overwrite", False))
     api.run(
         scenario,
         o.out,
