@@ -61,5 +61,8 @@ def prepare_out(
             raise OutDirError(
                 f"{option} {path}: not empty (it would mix two runs); give --overwrite to clear it, or another {option}"
             )
-    path.mkdir(parents=True, exist_ok=True)
+    try:
+        path.mkdir(parents=True, exist_ok=True)
+    except OSError as exc:  # a parent that is a file, no permission, a read-only file system
+        raise OutDirError(f"{option} {path}: cannot write there ({exc.strerror or exc})") from None
     return path
