@@ -35,6 +35,7 @@ from formation.options import RecordingOptions, check_restart
 from formation.scenario import Scenario
 
 from .barrier import READY_TIMEOUT_S, START_DELAY_S, RoleWatch, start_run
+from .events import watch_events
 from .merge import merge_results
 from .preflight import check_pacing
 from .safety import (
@@ -316,6 +317,7 @@ class Launcher:
             f"namespace {self.namespace}, {len(self.children)} processes, clock {self.clock}, "
             f"{self.scenario.duration_s:g} s of {self.scenario.name} with {self.scenario.controller}"
         )
+        watch_events(bus, self.say, self.echo)  # safe stops and resumes on the console as they happen
         self._wait_ready(bus)
         if self.refused:
             return
