@@ -18,6 +18,7 @@ import numpy as np
 
 from . import metrics
 from .formation_error import FormationGeometry
+from .hardware_report import hardware_report
 from .scenario import Scenario
 from .team import ControlStep
 
@@ -133,6 +134,7 @@ class RunRecord:
             "max_abs_u_mps2": float(np.abs(u).max()) if len(u) else None,
             "u_total_variation_mps2": metrics.total_variation(u) if len(u) else None,
             "max_rho": float(self.rho.max()) if len(self.rho) else None,
+            "hardware": hardware_report(self),  # the robots' limits: would this run on hardware?
         }
         out.update(self.extra)
         return out

@@ -36,7 +36,7 @@ from .process_faults import ProcessFault, parse_process_faults, process_faults_t
 from .reference import SinusoidReference, TrackingGains
 from .robot import RobotParams
 
-BUILTIN = ("paper", "paper-100hz")
+BUILTIN = ("paper", "paper-100hz", "turtlebot3")
 MAX_RATE_HZ = 100_000  # a sane bound on every rate (the wire's start accepts up to 1e6)
 _PARAM_KEYS = tuple(f.name for f in dataclasses.fields(RobotParams))
 

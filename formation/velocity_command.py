@@ -9,7 +9,8 @@ The base (what a TurtleBot-class robot's firmware does with ``cmd_vel``):
   (curvature kept) so that neither wheel's rim speed ``|v +- R omega|`` exceeds ``max_wheel_speed_mps``;
 - each body velocity follows its held set-point through a first-order lag of time constant
   ``speed_loop_time_constant_s`` (tau), its rate limited to ``max_linear_accel_mps2`` and
-  ``max_yaw_accel_radps2``: ``x' = clip((x_sp - x) / tau, -A, A)`` (tau = 0: a ramp at A).
+  ``max_yaw_accel_radps2``: ``x' = clip((x_sp - x) / tau, -A, A)`` (tau = 0: a ramp at A); the
+  rim-speed limit holds along the way (:func:`rim_limited`).
 
 The conversion, per control period h:
 
@@ -69,11 +70,41 @@ def clip_setpoint(v: float, omega: float, p: BaseParams) -> tuple[float, float]:
     """The set-points the base really uses: speed limits, then the wheels' rim speed (curvature kept)."""
     v = min(max(v, -p.max_speed_mps), p.max_speed_mps)
     omega = min(max(omega, -p.max_yaw_rate_radps), p.max_yaw_rate_radps)
+    return clip_rim(v, omega, p)
+
+
+def clip_rim(v: float, omega: float, p: BaseParams) -> tuple[float, float]:
+    """(v, omega) scaled down together (curvature kept) so that no wheel's rim speed exceeds its limit.
+
+    The base applies it to its speed loop's reference too: the two channels lag at different rates
+    (different acceleration limits), and between two set-points within the limit the faster wheel
+    would otherwise go beyond its own.
+    """
     rim = abs(v) + abs(omega) * p.half_width_m  # the faster wheel's rim speed
     if rim > p.max_wheel_speed_mps:
         scale = p.max_wheel_speed_mps / rim
         v, omega = v * scale, omega * scale
     return v, omega
+
+
+def rim_limited(v0: float, w0: float, v1: float, w1: float, p: BaseParams, h: float) -> tuple[float, float]:
+    """The base's speed-loop step (v0, w0) -> (v1, w1) of ``h`` s, held to the wheels' rim-speed limit.
+
+    Both end points of a set-point change may be within the limit while the path between them is not
+    (the channels lag at different rates). The wheel limit then holds back the channel that is
+    growing (never below what its own deceleration limit allows), as a saturating wheel does.
+    """
+    rim = abs(v1) + abs(w1) * p.half_width_m
+    if rim <= p.max_wheel_speed_mps:
+        return v1, w1
+    grew_v, grew_w = abs(v1) > abs(v0), abs(w1) > abs(w0)
+    if grew_v and not grew_w:
+        room = max(p.max_wheel_speed_mps - abs(w1) * p.half_width_m, abs(v0) - p.max_linear_accel_mps2 * h, 0.0)
+        return math.copysign(min(abs(v1), room), v1), w1
+    if grew_w and not grew_v:
+        room = max((p.max_wheel_speed_mps - abs(v1)) / p.half_width_m, abs(w0) - p.max_yaw_accel_radps2 * h, 0.0)
+        return v1, math.copysign(min(abs(w1), room), w1)
+    return clip_rim(v1, w1, p)
 
 
 def lag_increment(gap: float, tau: float, accel_max: float, h: float) -> float:

@@ -24,7 +24,7 @@ from ..faults import FaultInjector
 from ..messages import SensorSample, WheelCommand
 from ..robot import ParamArrays, head_velocity, rk4_step, torques_for_acceleration
 from ..scenario import Scenario
-from ..velocity_command import clip_setpoint, lag_increment
+from ..velocity_command import clip_setpoint, lag_increment, rim_limited
 from .common import EVENTS_KEPT, SIZE_BYTES, add_event
 from .divergence import check_state
 
@@ -162,10 +162,11 @@ class PlantCore:
             v, w = float(self.states[k, 3]), float(self.states[k, 4])
             if not (math.isfinite(v) and math.isfinite(w)):
                 continue
-            v_ref, w_ref = self._velocity_refs[k]
+            v_old, w_old = self._velocity_refs[k]
             tau_s = rp.speed_loop_time_constant_s
-            v_ref += lag_increment(v_sp - v_ref, tau_s, rp.max_linear_accel_mps2, h)
-            w_ref += lag_increment(w_sp - w_ref, tau_s, rp.max_yaw_accel_radps2, h)
+            v_ref = v_old + lag_increment(v_sp - v_old, tau_s, rp.max_linear_accel_mps2, h)
+            w_ref = w_old + lag_increment(w_sp - w_old, tau_s, rp.max_yaw_accel_radps2, h)
+            v_ref, w_ref = rim_limited(v_old, w_old, v_ref, w_ref, rp, h)  # each wheel's limit, on the way too
             r, big_r, m, yaw = p.wheel_radius_m[k], p.half_width_m[k], p.mass_kg[k], p.yaw_inertia[k]
             total = r * m * (v_ref - v) / h
             diff = r * yaw * (w_ref - w) / (h * big_r)
