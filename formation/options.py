@@ -116,12 +116,27 @@ class PlantOptions:
 
 @dataclass(frozen=True)
 class AgentOptions:
+    """One follower's controller (``robot``), or several hosted in one process (``robots``)."""
+
     process: ProcessOptions
-    robot: int
+    robot: int | None = None
+    robots: tuple[int, ...] = ()
+
+    def __post_init__(self) -> None:
+        if (self.robot is None) == (not self.robots):
+            raise BadInput("give --robot ID or --robots IDS (one of them)")
+
+    @property
+    def hosted(self) -> tuple[int, ...]:
+        """The followers whose controllers run in this process."""
+        return (self.robot,) if self.robot is not None else self.robots
 
     @property
     def role(self) -> str:
-        return f"agent/{self.robot}"
+        """``agent/<id>`` for one agent; ``agents/<ids joined by ->`` for a process hosting several
+        (each hosted agent still declares and sends as ``agent/<id>``)."""
+        ids = self.hosted
+        return f"agent/{ids[0]}" if len(ids) == 1 else "agents/" + "-".join(str(r) for r in ids)
 
 
 @dataclass(frozen=True)

@@ -121,8 +121,13 @@ class Bus:
         self._closed = False
 
     # ------------------------------------------------------------ publishing
-    def publisher(self, key: str, realtime: bool = True) -> Callable[[str, dict[str, Any]], None]:
+    def publisher(
+        self, key: str, realtime: bool = True, sender: str | None = None
+    ) -> Callable[[str, dict[str, Any]], None]:
         """A function ``send(msg_type, fields)`` putting validated-shape messages on ``key``.
+
+        ``sender``: the role named in the envelope (default: this session's); a process hosting
+        several agents sends each agent's messages under that agent's role.
 
         Real-time traffic (sensor, command, share, clock) uses priority REAL_TIME, express (no
         batching) and congestion control BLOCK: nothing is lost on a healthy link (losses are injected
@@ -140,7 +145,7 @@ class Bus:
             pub = self.session.declare_publisher(
                 key, encoding=zenoh.Encoding(wire.ENCODING), congestion_control=zenoh.CongestionControl.BLOCK
             )
-        sender = self.role
+        sender = sender or self.role
 
         def send(msg_type: str, fields: dict[str, Any]) -> None:
             self._seq[key] += 1
@@ -206,6 +211,11 @@ class Bus:
         """Liveliness token ``alive/<role>``: declared after every subscriber, so a peer that sees it
         also knows this process's subscriptions (declarations travel in order on one link)."""
         self._token = self.session.liveliness().declare_token(self.keys.alive(self.role))
+
+    def declare_alive_as(self, role: str) -> None:
+        """One more liveliness token, ``alive/<role>`` (a process hosting several agents declares one
+        per agent, after their subscriptions); undeclared on close with the subscribers."""
+        self._subscribers.append(self.session.liveliness().declare_token(self.keys.alive(role)))
 
     def watch_alive(self, on_change: Callable[[str, bool], None]) -> None:
         """Call ``on_change(role, alive)`` for every token of the namespace, present ones included."""

@@ -53,25 +53,31 @@ class ControlCore(Protocol):
 class ControlLoop:
     """Feeds ``core`` (robot ``core.robot``, hearing from ``core.hears``) from the bus and steps it per tick."""
 
-    def __init__(self, shell: ProcessShell, core: ControlCore):
+    def __init__(self, shell: ProcessShell, core: ControlCore, role: str | None = None, inbox: Any = None):
+        """``role`` (default the shell's): the role this loop's messages and diagnostics go out under;
+        ``inbox`` (default the shell's): what its subscriptions queue into. A process hosting several
+        agents (:mod:`formation.net.agent_host`) gives each loop its agent's role and a tagged inbox."""
         self.shell = shell
+        self.role = role = role or shell.role
+        inbox = inbox if inbox is not None else shell.inbox
         self.robot = robot = core.robot
         self.hears = hears = tuple(core.hears)
         self.core = core
         self.sched = Schedule.of(shell.scenario)
         self.lockstep_timeout_s = shell.options.lockstep_timeout_s
         bus = shell.bus
-        self.send_cmd = bus.publisher(bus.keys.cmd(robot))
-        self.send_share = bus.publisher(bus.keys.share(robot))
-        self.send_diag = bus.publisher(bus.keys.diag(shell.role), realtime=False)
-        bus.subscribe(bus.keys.sensor(robot), "sensor", shell.inbox.handler(Kind.SENSOR, robot))
+        as_role = {} if role == shell.role else {"sender": role}
+        self.send_cmd = bus.publisher(bus.keys.cmd(robot), **as_role)
+        self.send_share = bus.publisher(bus.keys.share(robot), **as_role)
+        self.send_diag = bus.publisher(bus.keys.diag(role), realtime=False, **as_role)
+        bus.subscribe(bus.keys.sensor(robot), "sensor", inbox.handler(Kind.SENSOR, robot))
         for j in hears:
-            bus.subscribe(bus.keys.share(j), "share", shell.inbox.handler(Kind.SHARE, j))
+            bus.subscribe(bus.keys.share(j), "share", inbox.handler(Kind.SHARE, j))
         # Lockstep: when a sensor sample is taken at every control instant, that sample tells the
         # tick has come; otherwise the plant's clock message does.
         self.sample_is_clock = self.sched.samples_are_clock
         if shell.clock == "lockstep" and not self.sample_is_clock:
-            bus.subscribe(bus.keys.clock, "clock", shell.inbox.handler(Kind.CLOCK))
+            bus.subscribe(bus.keys.clock, "clock", inbox.handler(Kind.CLOCK))
         # lockstep: raw messages wait here until the tick that may receive them
         self.raw_samples: dict[int, SensorSample] = {}
         self.raw_shares: dict[int, dict[int, SharedState]] = {j: {} for j in hears}
@@ -87,6 +93,8 @@ class ControlLoop:
         self.t0: float | None = None  # wall clock: the run's start instant
         self.current_step = 0  # lockstep: the tick being waited for
         self.diverged: dict[str, Any] | None = None  # what diverged (robot, t_s, what, message)
+        self.k_next = 0  # wall clock: the next tick to run
+        self.next_diag_s = 0.0  # wall clock: when the next diagnostics go out
 
     # ------------------------------------------------------------ inputs
     def _plausible(self, arrival: Arrival) -> bool:
@@ -160,34 +168,43 @@ class ControlLoop:
 
     # ------------------------------------------------------------ lockstep
     def run_lockstep(self) -> None:
-        sched = self.sched
         timeout = self.lockstep_timeout_s
-        for k, step in sched.control_ticks():
-            self.current_step = step
-            want_sample = sched.latest_sensor_step(step)
-            want_share = sched.expected_share_step(k)
+        for k, step in self.sched.control_ticks():
             deadline = time.monotonic() + timeout
             while True:
                 if self.shell.stopping:
                     return
-                have_clock = self.sample_is_clock or any(c >= step for c in self.clock_steps)
-                missing = self._missing(want_sample, want_share)
-                if have_clock and not missing:
+                missing = self.lockstep_missing(k, step)
+                if not missing:
                     break
                 left = deadline - time.monotonic()
                 if left <= 0:
-                    what = missing if have_clock else [f"clock for step {step}", *missing]
-                    raise LockstepTimeout(
-                        f"{self.shell.role}: tick {k} (t = {sched.seconds(step):.3f} s) waited "
-                        f"{timeout:g} s for: {', '.join(what)}"
-                    )
-                self._take(self.shell.inbox.drain(min(left, 0.5), want=len(missing) or 1), feed=False)
-            while self.clock_steps and self.clock_steps[0] <= step:
-                self.clock_steps.popleft()
-            self._feed_until(step)
-            self._run_step(k, step)
-            if (k + 1) % sched.ticks_per_second == 0:  # once per simulated second
-                self.send_diag("diag", {"role": self.shell.role, "body": self.diagnostics()})
+                    raise self.lockstep_timeout(k, step, missing)
+                self._take(self.shell.inbox.drain(min(left, 0.5), want=len(missing)), feed=False)
+            self.lockstep_tick(k, step)
+
+    # The pieces of one lockstep tick, also driven by a process hosting several agents (agent_host.py).
+    def lockstep_missing(self, k: int, step: int) -> list[str]:
+        """What tick ``k`` (at ``step``) still waits for (empty: it can run)."""
+        self.current_step = step
+        have_clock = self.sample_is_clock or any(c >= step for c in self.clock_steps)
+        missing = self._missing(self.sched.latest_sensor_step(step), self.sched.expected_share_step(k))
+        return missing if have_clock else [f"clock for step {step}", *missing]
+
+    def lockstep_timeout(self, k: int, step: int, missing: list[str]) -> LockstepTimeout:
+        return LockstepTimeout(
+            f"{self.role}: tick {k} (t = {self.sched.seconds(step):.3f} s) waited "
+            f"{self.lockstep_timeout_s:g} s for: {', '.join(missing)}"
+        )
+
+    def lockstep_tick(self, k: int, step: int) -> None:
+        """Run tick ``k`` on what arrived (call once :meth:`lockstep_missing` is empty)."""
+        while self.clock_steps and self.clock_steps[0] <= step:
+            self.clock_steps.popleft()
+        self._feed_until(step)
+        self._run_step(k, step)
+        if (k + 1) % self.sched.ticks_per_second == 0:  # once per simulated second
+            self.send_diag("diag", {"role": self.role, "body": self.diagnostics()})
 
     def _missing(self, want_sample: int, want_share: int | None) -> list[str]:
         """What tick's inputs have not arrived (raw: whether the network's faults let them through is
@@ -201,38 +218,55 @@ class ControlLoop:
 
     # ------------------------------------------------------------ wall clock
     def run_wall(self, t0: float) -> None:
-        self.t0 = t0
-        sched = self.sched
-        event_driven = sched.samples_are_clock
-        h = sched.control_period_s
-        end_wall = t0 + sched.ticks * h + 1.0
-        next_diag = time.time() + DIAG_PERIOD_S
-        k_next = 0
-        while k_next < sched.ticks and not self.shell.stopping:
+        self.wall_begin(t0)
+        while not self.wall_done and not self.shell.stopping:
             now = time.time()
-            if now > end_wall:
-                log.warning("%s: run time over with %d of %d ticks done", self.shell.role, k_next, sched.ticks)
+            if now > self.end_wall_s:
+                self.wall_over()
                 break
-            if event_driven:
-                # a control step runs on the arrival of the sample taken at a control instant
-                self._take(self.shell.inbox.drain(min(0.1, max(0.0, end_wall - now))), feed=True)
-                newest = self.newest_tick_sample  # the sample taken at the control instant itself
-                if newest >= sched.tick_step(k_next):
-                    k = sched.tick_of(newest)
-                    self.ticks_skipped += k - k_next
-                    self._run_step(k, sched.tick_step(k))
-                    k_next = k + 1
-            else:
-                tick_wall = t0 + k_next * h
-                self._take(self.shell.inbox.drain(max(0.0, tick_wall - now)), feed=True)
-                if time.time() >= tick_wall:
-                    k = max(k_next, int((time.time() - t0) / h))
-                    self.ticks_skipped += k - k_next
-                    self._run_step(k, sched.tick_step(k))
-                    k_next = k + 1
-            if time.time() >= next_diag:
-                self.send_diag("diag", {"role": self.shell.role, "body": self.diagnostics()})
-                next_diag = time.time() + DIAG_PERIOD_S
+            self._take(self.shell.inbox.drain(max(0.0, self.wall_wake_s(now) - now)), feed=True)
+            self.wall_act(time.time())
+
+    # The pieces of the wall-clock loop, also driven by a process hosting several agents (agent_host.py).
+    def wall_begin(self, t0: float) -> None:
+        self.t0 = t0
+        self.k_next = 0
+        self.end_wall_s = t0 + self.sched.ticks * self.sched.control_period_s + 1.0
+        self.next_diag_s = time.time() + DIAG_PERIOD_S
+
+    @property
+    def wall_done(self) -> bool:
+        return self.k_next >= self.sched.ticks
+
+    def wall_over(self) -> None:
+        log.warning("%s: run time over with %d of %d ticks done", self.role, self.k_next, self.sched.ticks)
+        self.k_next = self.sched.ticks
+
+    def wall_wake_s(self, now: float) -> float:
+        """The wall instant (epoch s) by which this loop must look again even if nothing arrives."""
+        if self.sched.samples_are_clock:  # event driven: a tick runs on its sample's arrival
+            return min(now + 0.1, self.end_wall_s)
+        return self.t0 + self.k_next * self.sched.control_period_s
+
+    def wall_act(self, now: float) -> None:
+        """Run the tick that is due, if one is (on the sample taken at its control instant, or at its
+        instant on the newest sample when samples are not taken at every control instant)."""
+        sched = self.sched
+        if sched.samples_are_clock:
+            newest = self.newest_tick_sample  # the sample taken at the control instant itself
+            if newest >= sched.tick_step(self.k_next):
+                k = sched.tick_of(newest)
+                self.ticks_skipped += k - self.k_next
+                self._run_step(k, sched.tick_step(k))
+                self.k_next = k + 1
+        elif now >= self.t0 + self.k_next * sched.control_period_s:
+            k = max(self.k_next, int((now - self.t0) / sched.control_period_s))
+            self.ticks_skipped += k - self.k_next
+            self._run_step(k, sched.tick_step(k))
+            self.k_next = k + 1
+        if now >= self.next_diag_s:
+            self.send_diag("diag", {"role": self.role, "body": self.diagnostics()})
+            self.next_diag_s = now + DIAG_PERIOD_S
 
     # ------------------------------------------------------------ reporting
     def diagnostics(self) -> dict[str, Any]:
@@ -245,7 +279,7 @@ class ControlLoop:
             return (percentile(values, q) or 0.0) * 1e3
 
         return {
-            "role": self.shell.role,
+            "role": self.role,
             "robot": self.robot,
             "clock": self.shell.clock,
             "ticks_done": self.ticks_done,
@@ -279,5 +313,5 @@ class ControlLoop:
             self.run_lockstep()
         else:
             self.run_wall(start.t0_wall_s)
-        log.info("%s done: %d ticks (%s)", self.shell.role, self.ticks_done, self.shell.stop_reason or "end of run")
+        log.info("%s done: %d ticks (%s)", self.role, self.ticks_done, self.shell.stop_reason or "end of run")
         return 0

@@ -323,12 +323,29 @@ def bench_monitor(duration_s: float | None, followers: int = 19) -> None:
     )
 
 
-BENCHES = {"core": bench_core, "loop": bench_loop, "monitor": bench_monitor}
+def _scale(duration_s: float | None) -> None:
+    from .scale import bench_scale
+
+    bench_scale(duration_s)
 
 
-def main(what: str, duration_s: float | None = None) -> int:
-    """Print the figures of benchmark ``what`` (core, loop or monitor); ``duration_s`` of each run."""
-    BENCHES[what](duration_s)
+BENCHES = {"core": bench_core, "loop": bench_loop, "monitor": bench_monitor, "scale": _scale}
+
+
+def main(what: str, duration_s: float | None = None, profile: bool = False, robots: int | None = None) -> int:
+    """Print the figures of benchmark ``what`` (core, loop, monitor or scale); ``duration_s`` of each run.
+
+    ``profile`` (loop): where the CPU goes, per tick, per process and thread (and py-spy's view when
+    installed) instead of the latency figures. ``robots`` (monitor): the size of the replayed team.
+    """
+    if what == "loop" and profile:
+        from .scale import bench_loop_profile
+
+        bench_loop_profile(duration_s)
+    elif what == "monitor":
+        bench_monitor(duration_s, (robots or 20) - 1)
+    else:
+        BENCHES[what](duration_s)
     return 0
 
 

@@ -160,7 +160,15 @@ def add_plant_arguments(p: argparse.ArgumentParser) -> None:
 
 
 def add_agent_arguments(p: argparse.ArgumentParser) -> None:
-    p.add_argument("--robot", type=int, required=True, metavar="ID", help="the follower this agent controls")
+    g = p.add_mutually_exclusive_group(required=True)
+    g.add_argument("--robot", type=int, metavar="ID", help="the follower this agent controls")
+    g.add_argument(
+        "--robots",
+        default=None,
+        metavar="IDS",
+        help="several followers' agents in this one process (one session, one main thread), e.g. 1-50 "
+        "or 1,3,5-9; each keeps its own core, subscriptions, faults and role agent/<id>",
+    )
 
 
 def add_leader_arguments(p: argparse.ArgumentParser) -> None:
@@ -256,6 +264,23 @@ def robot_ids(text: str, option: str) -> tuple[int, ...]:
     return ids
 
 
+def robot_ranges(text: str, option: str) -> tuple[int, ...]:
+    """``"1-3,7"`` -> (1, 2, 3, 7); anything else is a BadInput naming the option and the value."""
+    ids: list[int] = []
+    try:
+        for part in text.split(","):
+            first, sep, last = part.strip().partition("-")
+            lo, hi = int(first), int(last) if sep else int(first)
+            if hi < lo:
+                raise ValueError
+            ids.extend(range(lo, hi + 1))
+    except ValueError:
+        raise BadInput(f"{option} {text!r}: expected robot ids and ranges, e.g. 1-50 or 1,3,5-9") from None
+    if len(set(ids)) != len(ids):
+        raise BadInput(f"{option} {text!r}: a robot is named twice")
+    return tuple(ids)
+
+
 def scenario_choice(args: argparse.Namespace) -> ScenarioChoice:
     return ScenarioChoice(
         source=args.scenario,
@@ -295,7 +320,8 @@ def plant_options(args: argparse.Namespace) -> PlantOptions:
 
 
 def agent_options(args: argparse.Namespace) -> AgentOptions:
-    return AgentOptions(process_options(args), args.robot)
+    robots = robot_ranges(args.robots, "--robots") if args.robots else ()
+    return AgentOptions(process_options(args), args.robot, robots)
 
 
 def leader_options(args: argparse.Namespace) -> LeaderOptions:

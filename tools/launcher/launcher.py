@@ -28,7 +28,7 @@ from pathlib import Path
 from typing import Any
 
 from formation.errors import EXIT_INTERRUPTED, EXIT_OK, BadInput, Diverged, RunFailed
-from formation.net.bus import Bus, make_config
+from formation.net.bus import Bus
 from formation.net.ports import LOOPBACK, free_port
 from formation.net.shell import role_file
 from formation.options import RecordingOptions, check_restart
@@ -36,6 +36,7 @@ from formation.scenario import Scenario
 
 from .barrier import READY_TIMEOUT_S, START_DELAY_S, RoleWatch, start_run
 from .events import watch_events
+from .grouping import agent_groups, group_role, hosted_roles, launcher_config, zenoh_child_config
 from .merge import merge_results
 from .preflight import check_pacing
 from .safety import (
@@ -71,6 +72,15 @@ class Child:
     def name(self) -> str:
         return role_file(self.role)
 
+    @property
+    def roles(self) -> list[str]:
+        """The liveliness roles this child declares (several for a process hosting agents)."""
+        return hosted_roles(self.role)
+
+    @property
+    def diag_names(self) -> list[str]:
+        return [role_file(r) for r in self.roles]
+
 
 class Launcher:
     def __init__(
@@ -86,10 +96,15 @@ class Launcher:
         lockstep_timeout_s: float | None = None,
         recording: RecordingOptions | None = None,
         restart: str | None = None,
+        agents_per_process: int | None = None,
+        topology: str | None = None,
     ):
         """``extra_args``: more command-line arguments per role (``agent/3``) or kind (``agent``);
         ``lockstep_timeout_s`` (None: the processes' default) and ``recording`` (None: the default,
-        a file) become every child's, respectively the monitor's, arguments."""
+        a file) become every child's, respectively the monitor's, arguments. ``agents_per_process``
+        (None: chosen from the team's size, see grouping.py) and ``topology`` ("mesh": peers that all
+        listen; "router": the launcher's session is a router and the children its clients; None:
+        chosen from the number of processes)."""
         self.scenario = scenario
         self.out = Path(out)
         self.clock = clock
@@ -114,6 +129,11 @@ class Launcher:
         if self.bridged and clock != "wall":
             raise BadInput("--bridge needs --clock wall: in lockstep the one plant owns the clock")
         self.port = listen_port or free_port()
+        self.groups = agent_groups([f.id for f in scenario.followers], agents_per_process)
+        n_processes = len(self.groups) + 3
+        self.topology = topology or ("router" if n_processes > 12 else "mesh")
+        if self.topology not in ("mesh", "router"):
+            raise BadInput(f"topology {self.topology!r}: expected mesh or router")
         self.failure: str | None = None
         self.monitor_failure: str | None = None
         self.diverged: dict[str, Any] | None = None  # robot, t_s, what, message of a divergence
@@ -137,14 +157,16 @@ class Launcher:
             self.namespace,
             "--clock",
             self.clock,
-            "--connect",
-            f"tcp/{LOOPBACK}:{self.port}",
+            *zenoh_child_config(self.topology, self.out, self.port),
             "--out",
             str(self.out),
             "--parent-pipe",  # a launcher that dies closes the pipe: its children stop
         ]
         if sub == "agent":
             argv += ["--robot", rest[0]]
+        if sub == "agents":  # several agents in one process
+            argv[3] = "agent"
+            argv += ["--robots", rest[0].replace("-", ",")]
         if sub == "plant":
             argv += ["--ground-truth", str(self.out / "ground_truth.npz")]
             if rest:
@@ -153,7 +175,8 @@ class Launcher:
             argv += self.recording.argv()
         if self.lockstep_timeout_s is not None:
             argv += ["--lockstep-timeout", repr(float(self.lockstep_timeout_s))]
-        return argv + self.extra_args.get(role, []) + self.extra_args.get(sub, [])
+        kind = "agent" if sub == "agents" else sub
+        return argv + self.extra_args.get(role, []) + self.extra_args.get(kind, [])
 
     def roles(self) -> list[str]:
         """Roles spawned here (the external bridge role is in :meth:`external_roles`)."""
@@ -162,7 +185,7 @@ class Launcher:
             plants = ["plant"]
         else:
             plants = ["plant/" + "-".join(str(r) for r in emulated)] if emulated else []
-        return [*plants, "leader", *[f"agent/{f.id}" for f in self.scenario.followers], "monitor"]
+        return [*plants, "leader", *[group_role(g) for g in self.groups], "monitor"]
 
     def external_roles(self) -> list[str]:
         return ["plant/" + "-".join(str(r) for r in self.bridged)] if self.bridged else []
@@ -201,7 +224,7 @@ class Launcher:
 
     # ------------------------------------------------------------ phases
     def _wait_ready(self, bus: Bus) -> None:
-        want = {c.role for c in self.children} | set(self.external_roles())
+        want = {r for c in self.children for r in c.roles} | set(self.external_roles())
         if self.external_roles():
             where = f"tcp/{LOOPBACK}:{self.port}"
             self.say(f"waiting for {', '.join(self.external_roles())} (started elsewhere) on {where}")
@@ -278,7 +301,7 @@ class Launcher:
         old = {s: signal.signal(s, self._on_sigint) for s in (signal.SIGINT, signal.SIGTERM)}
         t_start = time.time()
         try:
-            with Bus("launcher", self.namespace, make_config([f"tcp/{LOOPBACK}:{self.port}"], [])) as bus:
+            with Bus("launcher", self.namespace, launcher_config(self.topology, self.port)) as bus:
                 try:
                     self._run(bus)
                 finally:
@@ -314,7 +337,7 @@ class Launcher:
         for c in self.children:
             self._spawn(c)
         self.say(
-            f"namespace {self.namespace}, {len(self.children)} processes, clock {self.clock}, "
+            f"namespace {self.namespace}, {len(self.children)} processes ({self.topology}), clock {self.clock}, "
             f"{self.scenario.duration_s:g} s of {self.scenario.name} with {self.scenario.controller}"
         )
         watch_events(bus, self.say, self.echo)  # safe stops and resumes on the console as they happen
@@ -330,7 +353,7 @@ class Launcher:
                 {
                     "t0_wall_s": t0,
                     "clock": self.clock,
-                    "roles": [c.role for c in self.children] + self.external_roles()
+                    "roles": [r for c in self.children for r in c.roles] + self.external_roles()
                     + ["launcher"],
                     **start_v2_fields(self.scenario),
                 },

@@ -58,10 +58,10 @@ def merge_results(launcher: Launcher, wall_s: float) -> dict[str, Any] | None:
             return None
         launcher.say("metrics.json computed from the plant's ground truth (the monitor's are missing)")
     diag = {}
-    for c in launcher.children:
-        f = launcher.out / "diag" / f"{c.name}.json"
+    for name in (n for c in launcher.children for n in c.diag_names):  # a hosting process: one per agent
+        f = launcher.out / "diag" / f"{name}.json"
         if f.exists():
-            diag[c.name] = json.loads(f.read_text())
+            diag[name] = json.loads(f.read_text())
     plant = diag.get("plant", {})
     failure = launcher.failure or launcher.monitor_failure
     metrics["run"] = {
