@@ -73,13 +73,16 @@ def run(
     recording: RecordingOptions | None = None,
     echo: bool = True,
     restart: str | None = None,
+    secure: bool = False,
+    tls_dir: Path | str | None = None,
 ) -> Path:
     """Run the team as processes over Zenoh on 127.0.0.1 (``formation run``); returns the run directory.
 
     ``clock`` "wall" (real time) or "lockstep" (deterministic, equal to :func:`simulate`). Raises
     RunFailed when a process failed (the directory then holds what was written), Diverged when the
     control diverged, and KeyboardInterrupt when interrupted. ``restart="agents"``: an agent that
-    crashes is started again instead of ending the run (wall clock).
+    crashes is started again instead of ending the run (wall clock). ``secure`` (or a ``tls_dir``
+    holding the run's certificates): mutual TLS and the access policy on every link (docs/security.md).
     """
     from .tools.launcher.launcher import Launcher, default_out
 
@@ -96,6 +99,8 @@ def run(
         lockstep_timeout_s=lockstep_timeout_s,
         recording=recording,
         restart=restart,
+        secure=secure,
+        tls_dir=Path(tls_dir) if tls_dir is not None else None,
     )
     code = launcher.run()
     if code == EXIT_INTERRUPTED:

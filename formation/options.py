@@ -198,6 +198,8 @@ class RunOptions:
     port: int | None = None  # the launcher's listen port (None: a free one)
     recording: RecordingOptions = field(default_factory=RecordingOptions)
     restart: str | None = None  # supervisor policy: "agents" restarts a crashed agent (None: a crash ends the run)
+    secure: bool = False  # mutual TLS + access control (certificates in OUT/tls unless tls_dir)
+    tls_dir: Path | None = None  # the run's certificates, made beforehand
 
     def __post_init__(self) -> None:
         check_clock(self.clock)
@@ -239,3 +241,10 @@ class StartOptions:
         check_clock(self.clock)
         if not self.roles:
             raise BadInput("--roles: give at least one role, e.g. plant,leader,agent/1")
+        if self.zenoh.tls_dir is not None and self.scenario is None:
+            raise BadInput("--tls-dir needs --scenario: the access policy is derived from the run's scenario")
+
+    def session_config(self) -> zenoh.Config:
+        """The launcher role's session (with ``zenoh.tls_dir``: secure, the policy of ``scenario``)."""
+        scenario = self.scenario.load() if self.zenoh.tls_dir is not None else None
+        return self.zenoh.config("launcher", self.namespace, scenario)

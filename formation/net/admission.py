@@ -12,9 +12,12 @@ the pure checks of :mod:`formation.net.wire_checks`:
   control period past step 0). Lockstep: the newest step this receiver knows plus its tolerance:
   0 for the plant (it owns the clock and knows the step it published last), one control period for
   a controller (past the tick whose command it is about to send: the plant's next sample and a
-  neighbour's share of the next tick may come before its own next tick), two for the monitor (it
-  runs no tick: it follows the newest sample it admitted, and a controller's message of the next
-  tick may overtake the plant's sample of it on another link);
+  neighbour's share of the next tick may come before its own next tick), two for the monitor. The
+  monitor runs no tick: it follows the newest step it admitted from anyone (on one link messages
+  arrive in order, and a sender's next message is at most a control period, or a share period,
+  past its previous one; but the plant's link may lag others by several ticks, so the plant's
+  samples alone are no reference). A forger can raise that reference by admitted messages; the
+  monitor commands nothing, so that costs at most a wrong recording;
 - **start**: lists every role the scenario needs and a ``t0_wall_s`` close to now.
 
 The receive path (:meth:`formation.net.bus.Bus.subscribe`) calls :meth:`Admission.check` on every
@@ -146,13 +149,14 @@ class Admission:
         self.now = now
         kind = role.partition("/")[0]
         self.owns_clock = kind == "plant"
-        self.follows_samples = kind not in ("plant", "agent", "agents", "leader")  # the monitor: no tick of its own
+        self.follows_traffic = kind not in ("plant", "agent", "agents", "leader")  # the monitor: no tick of its own
         # wall: steps of clock tolerance; lockstep: how far past the newest known step
         self.wall_tolerance = self.control_steps
-        self.lockstep_tolerance = (0 if self.owns_clock else 2 if self.follows_samples else 1) * self.control_steps
+        self.lockstep_tolerance = (0 if self.owns_clock else 2 if self.follows_traffic else 1) * self.control_steps
         # The newest step this receiver knows. A controller is told its tick before it sends the
         # command of it; before the first one, tick 0 is the newest that can exist.
-        self.known = 0 if self.owns_clock or self.follows_samples else -self.control_steps
+        self.known = 0 if self.owns_clock or self.follows_traffic else -self.control_steps
+        self._known_lock = threading.Lock()
         self.t0_wall_s: float | None = None
 
     # ------------------------------------------------------------ the schedule's state
@@ -167,7 +171,9 @@ class Admission:
         """Lockstep: this receiver now knows ``step`` (the plant: it published it; a controller: it is
         about to send its command of that tick). Called before the message that lets others go on."""
         if step > self.known:
-            self.known = step
+            with self._known_lock:  # the monitor's Zenoh threads raise it concurrently
+                if step > self.known:
+                    self.known = step
 
     def latest_step(self) -> int:
         """The newest step a message may carry now (never beyond the run's end)."""
@@ -195,7 +201,7 @@ class Admission:
                 wire_checks.check_stamp(msg_type, fields, self.physics_hz, self.control_hz)
                 step = fields["step"]
                 wire_checks.check_not_future(step, self.latest_step())
-                if self.follows_samples and msg_type == "sensor" and self.clock == "lockstep":
+                if self.follows_traffic and self.clock == "lockstep":
                     self.known_step(step)
             elif msg_type == "start":
                 self._check_start(fields)

@@ -13,19 +13,14 @@ from __future__ import annotations
 import json
 from collections.abc import Iterable
 from pathlib import Path
+from typing import Any
 
 from ..errors import BadInput
 from ..scenario import Scenario
-from .access import AccessError, access_policy, as_tls, scenario_roles, secure_config
+from .access import AccessError, access_policy, scenario_roles, secure_config
 from .certs import CA_CERT, CertError, make_certs, role_pair
 
-__all__ = ["ensure_certs", "session_config", "tls_endpoints"]
-
-
-def tls_endpoints(endpoints: Iterable[str], default: list[str]) -> list[str]:
-    """``tcp/host:port`` -> ``tls/host:port`` (anything else as given); ``default`` when empty."""
-    out = [as_tls(e) for e in endpoints]
-    return out or list(default)
+__all__ = ["BANNER_PLAIN", "SecureRun", "ensure_certs", "session_config"]
 
 
 def session_config(
@@ -75,3 +70,52 @@ def ensure_certs(tls_dir: Path | str, roles: list[str], make: bool) -> Path:
                     f"formation certs --out {d} --reuse-ca --roles {role}"
                 )
     return d
+
+
+BANNER_PLAIN = "bus: loopback only (127.0.0.1), no authentication"
+
+
+class SecureRun:
+    """``formation run --secure`` / ``--tls-dir``: the launcher's and its children's secure sessions.
+
+    ``tls_dir`` None: certificates are made into ``out/tls`` (a CA, reused when one is there, and a
+    fresh pair per role of the run); given: every role's pair must be there already. Certificates
+    are made (or checked) when the launcher opens its session, before any child connects.
+    """
+
+    def __init__(self, scenario: Scenario, namespace: str, out: Path | str, tls_dir: Path | str | None = None):
+        self.scenario = scenario
+        self.namespace = namespace
+        self.make = tls_dir is None
+        self.tls_dir = (Path(out) / "tls" if tls_dir is None else Path(tls_dir)).resolve()
+        self.roles = scenario_roles(scenario)
+
+    @property
+    def banner(self) -> str:
+        return f"bus: mutual TLS + access control, certificates in {self.tls_dir}"
+
+    def launcher_config(self, port: int):
+        """The launcher's session, listening on ``tls/127.0.0.1:port`` (makes or checks the certificates)."""
+        ensure_certs(self.tls_dir, self.roles, self.make)
+        return session_config("launcher", self.namespace, self.scenario, self.tls_dir, [f"tls/127.0.0.1:{port}"])
+
+    def child_args(self, port: int) -> list[str]:
+        """A child's Zenoh arguments: connect to the launcher over TLS with the run's certificates."""
+        return ["--connect", f"tls/127.0.0.1:{port}", "--tls-dir", str(self.tls_dir)]
+
+    @classmethod
+    def for_launcher(cls, launcher: Any, tls_dir: Path | str | None) -> SecureRun:
+        """The secure run of a :class:`~formation.tools.launcher.launcher.Launcher`, or BadInput for
+        what it does not cover yet: a bridge, the router topology, several agents in one process
+        (each hosted agent would need its own certificate and session)."""
+        if launcher.bridged:
+            raise BadInput(
+                "--secure with --bridge: not supported by formation run yet; make the configurations "
+                "with formation certs --configs peer --bridge ... (docs/security.md)"
+            )
+        if launcher.topology != "mesh" or any(len(g) > 1 for g in launcher.groups):
+            raise BadInput(
+                "--secure: only for a team of one process per role (mesh topology), not with several "
+                "agents per process or a router"
+            )
+        return cls(launcher.scenario, launcher.namespace, launcher.out, tls_dir)

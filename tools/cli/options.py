@@ -85,6 +85,14 @@ def add_zenoh_options(p: argparse.ArgumentParser) -> None:
         metavar="FILE",
         help="a Zenoh JSON5 configuration file (replaces the embedded loopback default)",
     )
+    p.add_argument(
+        "--tls-dir",
+        type=Path,
+        default=None,
+        metavar="DIR",
+        help="mutual TLS with this role's certificate from DIR (formation certs) and the run's access "
+        "policy; --listen/--connect endpoints are then tls/ (default listen tls/127.0.0.1:0)",
+    )
 
 
 def add_clock_option(p: argparse.ArgumentParser, default: str = "wall", helptext: str | None = None) -> None:
@@ -223,6 +231,19 @@ def add_run_arguments(p: argparse.ArgumentParser) -> None:
         help="the launcher's Zenoh listen port on 127.0.0.1 (default: a free one); others connect to it",
     )
     p.add_argument(
+        "--secure",
+        action="store_true",
+        help="mutual TLS on every link and the run's access-control policy; certificates are made into "
+        "DIR/tls (see docs/security.md)",
+    )
+    p.add_argument(
+        "--tls-dir",
+        type=Path,
+        default=None,
+        metavar="DIR",
+        help="like --secure, with the run's certificates already in DIR (formation certs --out DIR --scenario ...)",
+    )
+    p.add_argument(
         "--restart",
         default=None,
         choices=["agents"],
@@ -294,7 +315,7 @@ def scenario_choice(args: argparse.Namespace) -> ScenarioChoice:
 
 
 def zenoh_options(args: argparse.Namespace) -> ZenohOptions:
-    return ZenohOptions(tuple(args.listen), tuple(args.connect), args.zenoh_config)
+    return ZenohOptions(tuple(args.listen), tuple(args.connect), args.zenoh_config, args.tls_dir)
 
 
 def process_options(args: argparse.Namespace) -> ProcessOptions:
@@ -343,6 +364,8 @@ def run_options(args: argparse.Namespace) -> RunOptions:
         port=args.port,
         recording=recording_options(args),
         restart=args.restart,
+        secure=args.secure or args.tls_dir is not None,
+        tls_dir=args.tls_dir,
     )
 
 

@@ -64,7 +64,7 @@ def start_run(options: StartOptions) -> int:
 
     roles = list(options.roles)
     scenario = options.scenario.load() if options.scenario is not None else None
-    with Bus("launcher", options.namespace, options.zenoh.config()) as bus:
+    with Bus("launcher", options.namespace, options.session_config()) as bus:
         if other_launcher(bus):
             raise BadInput(refusal(options.namespace))
         watch = RoleWatch(bus)

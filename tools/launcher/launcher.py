@@ -30,6 +30,7 @@ from typing import Any
 from formation.errors import EXIT_INTERRUPTED, EXIT_OK, BadInput, Diverged, RunFailed
 from formation.net.bus import Bus
 from formation.net.ports import LOOPBACK, free_port
+from formation.net.secure import BANNER_PLAIN, SecureRun
 from formation.net.shell import role_file
 from formation.options import RecordingOptions, check_restart
 from formation.scenario import Scenario
@@ -98,6 +99,8 @@ class Launcher:
         restart: str | None = None,
         agents_per_process: int | None = None,
         topology: str | None = None,
+        secure: bool = False,
+        tls_dir: Path | None = None,
     ):
         """``extra_args``: more command-line arguments per role (``agent/3``) or kind (``agent``);
         ``lockstep_timeout_s`` (None: the processes' default) and ``recording`` (None: the default,
@@ -134,6 +137,8 @@ class Launcher:
         self.topology = topology or ("router" if n_processes > 12 else "mesh")
         if self.topology not in ("mesh", "router"):
             raise BadInput(f"topology {self.topology!r}: expected mesh or router")
+        # --secure / --tls-dir: mutual TLS and the access policy on every session
+        self.secure = SecureRun.for_launcher(self, tls_dir) if secure or tls_dir is not None else None
         self.failure: str | None = None
         self.monitor_failure: str | None = None
         self.diverged: dict[str, Any] | None = None  # robot, t_s, what, message of a divergence
@@ -157,7 +162,11 @@ class Launcher:
             self.namespace,
             "--clock",
             self.clock,
-            *zenoh_child_config(self.topology, self.out, self.port),
+            *(
+                self.secure.child_args(self.port)
+                if self.secure
+                else zenoh_child_config(self.topology, self.out, self.port)
+            ),
             "--out",
             str(self.out),
             "--parent-pipe",  # a launcher that dies closes the pipe: its children stop
@@ -301,7 +310,9 @@ class Launcher:
         old = {s: signal.signal(s, self._on_sigint) for s in (signal.SIGINT, signal.SIGTERM)}
         t_start = time.time()
         try:
-            with Bus("launcher", self.namespace, launcher_config(self.topology, self.port)) as bus:
+            secure = self.secure
+            config = secure.launcher_config(self.port) if secure else launcher_config(self.topology, self.port)
+            with Bus("launcher", self.namespace, config) as bus:
                 try:
                     self._run(bus)
                 finally:
@@ -340,6 +351,7 @@ class Launcher:
             f"namespace {self.namespace}, {len(self.children)} processes ({self.topology}), clock {self.clock}, "
             f"{self.scenario.duration_s:g} s of {self.scenario.name} with {self.scenario.controller}"
         )
+        self.say(self.secure.banner if self.secure else BANNER_PLAIN)
         watch_events(bus, self.say, self.echo)  # safe stops and resumes on the console as they happen
         self._wait_ready(bus)
         if self.refused:

@@ -74,6 +74,8 @@ def _cmd_run(args: argparse.Namespace) -> int:
         port=o.port,
         recording=o.recording,
         restart=o.restart,
+        secure=o.secure,
+        tls_dir=o.tls_dir,
     )
     return 0
 
