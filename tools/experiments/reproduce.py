@@ -16,6 +16,7 @@ from formation import scenario as scenario_mod
 from formation.metrics import PAPER_TABLE1
 from formation.results import finite_or_null
 from formation.simulation import simulate
+from formation.tools.analysis.conventions import convention_note
 from formation.tools.cli.progress import Progress
 
 CONTROLLERS = ("soca", "dsmc", "adfoftsmc", "adfoftsmc-paper")
@@ -44,32 +45,40 @@ def table(results: dict[str, dict[str, Any]]) -> dict[str, Any]:
     return rows
 
 
-def markdown(rows: dict[str, Any], s: scenario_mod.Scenario) -> str:
+def is_papers_team(s: scenario_mod.Scenario) -> bool:
+    """True when ``s`` is the paper's experiment (its team, graph, start and duration) at any rate:
+    only then do the paper's printed Table 1 values belong beside the measured ones."""
+    paper = scenario_mod.load("paper")
+    return (s.leader, s.followers, s.duration_s) == (paper.leader, paper.followers, paper.duration_s)
+
+
+def markdown(rows: dict[str, Any], s: scenario_mod.Scenario, sample_period_s: float | None = None) -> str:
     names = list(rows)
+    papers = is_papers_team(s)
+    budget = (
+        f", every law's |u| capped at {s.agent.max_accel_mps2:g} m/s^2" if s.agent.max_accel_mps2 < float("inf") else ""
+    )
+    title = "Table 1 reproduced" if papers else "The four laws compared (not the paper's experiment: no Table 1 beside)"
     lines = [
-        f"# Table 1 reproduced: scenario `{s.name}`, {s.duration_s:g} s, seed {s.seed}"
-        + (
-            f", every law's |u| capped at {s.agent.max_accel_mps2:g} m/s^2"
-            if s.agent.max_accel_mps2 < float("inf")
-            else ""
-        ),
+        f"# {title}: scenario `{s.name}`, {s.duration_s:g} s, seed {s.seed}{budget}",
         "",
-        "Indices in the paper's convention (sums over 1 ms samples; RMSE = sqrt(ISE/N)). "
-        "`paper` columns are the values printed in Table 1.",
+        f"Indices in the {convention_note('paper', sample_period_s)}."
+        + (" `paper` columns are the values printed in Table 1." if papers else ""),
         "",
-        "| index | " + " | ".join(f"{n} | paper" for n in names) + " |",
-        "|---|" + "---|---|" * len(names),
+        "| index | " + " | ".join(f"{n} | paper" if papers else n for n in names) + " |",
+        "|---|" + ("---|---|" if papers else "---|") * len(names),
     ]
     for k in INDICES:
         cells = []
         for n in names:
             r = rows[n]
-            paper = f"{r['paper'][k]:.4g}" if r["paper"] else "-"
-            cells += [f"{r['measured'][k]:.4g}", paper]
+            cells.append(f"{r['measured'][k]:.4g}")
+            if papers:
+                cells.append(f"{r['paper'][k]:.4g}" if r["paper"] else "-")
         lines.append(f"| {k} | " + " | ".join(cells) + " |")
     lines += [
         "",
-        "Ratio to SOCA (measured, and as printed in the paper):",
+        "Ratio to SOCA (measured, and as printed in the paper):" if papers else "Ratio to SOCA:",
         "",
         "| index | " + " | ".join(names) + " |",
         "|---|" + "---|" * len(names),
@@ -78,7 +87,7 @@ def markdown(rows: dict[str, Any], s: scenario_mod.Scenario) -> str:
         cells = []
         for n in names:
             r = rows[n]
-            printed = f" ({r['paper_ratio_to_soca'][k]:.2f})" if r["paper_ratio_to_soca"] else ""
+            printed = f" ({r['paper_ratio_to_soca'][k]:.2f})" if papers and r["paper_ratio_to_soca"] else ""
             cells.append(f"{r['ratio_to_soca'][k]:.2f}{printed}")
         lines.append(f"| {k} | " + " | ".join(cells) + " |")
     lines += [
@@ -132,7 +141,7 @@ def reproduce(
         )
         + "\n"
     )
-    (out / "table1.md").write_text(markdown(rows, base))
+    (out / "table1.md").write_text(markdown(rows, base, results["soca"].get("sample_period_s")))
     (out / "scenario.toml").write_text(base.to_toml())
     try:
         from formation.tools.experiments import figures

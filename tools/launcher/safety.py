@@ -136,8 +136,12 @@ def summary_line(metrics: dict[str, Any], out: Path) -> str:
     def num(v: Any, digits: int) -> str:
         return f"{v:.{digits}f}" if isinstance(v, (int, float)) and math.isfinite(v) else "n/a"
 
+    from formation.tools.analysis.conventions import short_label
+
     idx = (metrics.get("indices") or {}).get("paper") or {}
+    period = metrics.get("sample_period_s")
     return (
         f"RMSE {num(idx.get('RMSE'), 4)}  ISE {num(idx.get('ISE'), 1)}  IAE {num(idx.get('IAE'), 1)}  "
-        f"final E {num(metrics.get('final_E'), 4)} m -> {out}/metrics.json"
+        f"final E {num(metrics.get('final_E'), 4)} m  "
+        f"{short_label('paper', period if isinstance(period, (int, float)) else None)} -> {out}/metrics.json"
     )

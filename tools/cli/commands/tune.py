@@ -21,6 +21,11 @@ def _cmd_tune(args: argparse.Namespace) -> int:
     if args.out is None or args.controller is None:
         print("formation tune: --controller and --out are required (or --pareto-figure DIR...)")
         return 2
+    from formation.outdir import prepare_out
+
+    # a study continues in its own directory (more --trials); any other non-empty one is refused
+    has_study = lambda out: (out / "study.db").exists() or any(out.glob("*/study.db"))  # noqa: E731
+    prepare_out(args.out, args.overwrite, resumable=has_study)
     objective = tune.parse_objective("ise,tv" if args.pareto and args.objective == "ise" else args.objective)
     from formation.tools.experiments.tune_space import parse_space
 
@@ -61,8 +66,11 @@ def _cmd_reproduce_tuned(args: argparse.Namespace) -> int:
         from formation.tools.cli.main import _cmd_reproduce
 
         return _cmd_reproduce(args)
+    from formation.outdir import prepare_out
     from formation.tools.experiments.tune_reproduce import reproduce_tuned
 
+    # its runs are cached in DIR/runs/ and reused: that directory is resumed, any other refused
+    prepare_out(args.out, getattr(args, "overwrite", False), resumable=lambda out: (out / "runs").is_dir())
     return reproduce_tuned(args.tuned, args.out, seeds=args.eval_seeds, scenario_name=args.scenario)
 
 
@@ -85,6 +93,9 @@ def register(sub: argparse._SubParsersAction) -> dict[str, Callable[[argparse.Na
     p.add_argument("--train-seeds", default="1-5", metavar="SEEDS", help="e.g. 1-5 or 1,3,7")
     p.add_argument("--trials", type=int, default=200, metavar="N", help="finished trials wanted in the study")
     p.add_argument("--out", type=Path, default=None, metavar="DIR")
+    p.add_argument(
+        "--overwrite", action="store_true", help="clear DIR first (without it, DIR must be empty or hold a study)"
+    )
     p.add_argument("--seed", type=int, default=0, metavar="N", help="the sampler's seed")
     p.add_argument("--batch", type=int, default=8, metavar="K", help="trials asked together (part of the seed)")
     p.add_argument("--workers", type=int, default=0, metavar="P", help="processes (0: one per CPU)")
