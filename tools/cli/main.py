@@ -98,6 +98,10 @@ def _cmd_simulate(args: argparse.Namespace) -> int:
 
         record_run(record, args.out / "recording.rrd")
     print(f"{s.controller}: {console_line(m)}  -> {args.out}/metrics.json")
+    if (m.get("hardware") or {}).get("limits_declared"):
+        from formation.hardware_report import verdict
+
+        print(verdict(m["hardware"]))
     return 0
 
 

@@ -330,6 +330,10 @@ class Launcher:
         metrics = self.merge_results(wall)
         if metrics is not None:
             self.say(summary_line(metrics, self.out))
+            if (metrics.get("hardware") or {}).get("limits_declared"):
+                from formation.hardware_report import verdict
+
+                self.say(verdict(metrics["hardware"]))
         if exit_code(self) is not None:
             return exit_code(self)
         if self.failure or self.monitor_failure:
