@@ -115,5 +115,18 @@ def test_a_closed_pipe_is_no_traceback():
     assert producer.returncode in (0, cli.EXIT_BROKEN_PIPE)
 
 
+def test_the_robot_example_is_a_valid_scenario(capsys):
+    """docs/scenario.md's own-robot example: accepted, velocity-commanded, its limits declared."""
+    from tests.procs import REPO
+
+    path = REPO / "examples" / "robots" / "my_robot.toml"
+    rc, out, err = _run(capsys, "scenario", "check", str(path))
+    assert rc == 0 and "ok (3 followers, leader 4, controller soca" in out, err
+    from formation import scenario as scenario_mod
+
+    s = scenario_mod.load(path)
+    assert s.agent.command == "velocity" and s.robot.max_speed_mps == 1.0 and s.rates.control_hz == 50
+
+
 if __name__ == "__main__":
     sys.exit(pytest.main([__file__, "-q"]))
