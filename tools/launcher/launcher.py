@@ -49,6 +49,7 @@ from .safety import (
     exit_code,
     other_launcher,
     refusal,
+    repair_recording,
     start_v2_fields,
     summary_line,
 )
@@ -145,6 +146,7 @@ class Launcher:
         self.refused: str | None = None  # another launcher holds the namespace
         self.supervisor: Supervisor | None = None  # process faults and restarts (wall clock, after start)
         self._port_given = listen_port is not None
+        self.recording_note: str | None = None  # a recording the launcher had to repair
         self.interrupted = False
         self._print_lock = threading.Lock()
 
@@ -327,6 +329,9 @@ class Launcher:
             self.failure = ended_early(self)  # a stop (forged or not) or a lost launcher is no "ok"
             if self.failure:
                 self.say(f"FAILED: {self.failure}")
+        self.recording_note = repair_recording(self)
+        if self.recording_note:
+            self.say(f"recording.rrd {self.recording_note}")
         metrics = self.merge_results(wall)
         if metrics is not None:
             self.say(summary_line(metrics, self.out))

@@ -71,6 +71,7 @@ def merge_results(launcher: Launcher, wall_s: float) -> dict[str, Any] | None:
         "exit": run_exit(launcher),  # "ok" only for a run that reached its end with every process
         "failure": failure,
         "diverged": launcher.diverged,
+        "recording": getattr(launcher, "recording_note", None),
         "restarts": dict(launcher.supervisor.restarts) if launcher.supervisor is not None else {},
     }
     period_ms = 1000.0 / launcher.scenario.rates.sensor_hz

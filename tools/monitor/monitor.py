@@ -14,6 +14,7 @@ from __future__ import annotations
 
 import logging
 import time
+from collections import deque
 from collections.abc import Iterable
 from pathlib import Path
 from typing import Any
@@ -30,6 +31,8 @@ from formation.schedule import Schedule
 from formation.stats import percentile
 
 log = logging.getLogger("formation.monitor")
+
+FIGURES_KEPT = 10_000  # latency samples kept per figure (the newest: 100 s of shares at 100 Hz), for percentiles
 
 
 class Monitor:
@@ -61,7 +64,8 @@ class Monitor:
         self.give_up_steps = s.rates.physics_hz // 2  # wall clock: an instant 0.5 s old is lost for good
         self.incomplete_samples = 0
         self.incomplete_ticks = 0
-        self.share_latency_ms: dict[int, list[float]] = {r: [] for r in self.ids}
+        # latency figures are percentiles of the recent past: bounded, whatever the run's length
+        self.share_latency_ms: dict[int, deque[float]] = {r: deque(maxlen=FIGURES_KEPT) for r in self.ids}
         self.last_progress = time.monotonic()
         self.t_now = 0.0  # newest simulated time seen, s
         self._events_seen: dict[str, int] = {}
@@ -73,7 +77,7 @@ class Monitor:
             for when, edge in ((o.start_s, "opens"), (o.end_s, "closes"))
             if np.isfinite(when)
         )
-        self.log_lag_s: list[float] = []  # wall-clock runs: message sent -> logged
+        self.log_lag_s: deque[float] = deque(maxlen=FIGURES_KEPT)  # wall-clock runs: message sent -> logged
 
     @property
     def complete(self) -> bool:
