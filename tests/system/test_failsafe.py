@@ -17,7 +17,7 @@ from formation import scenario as scenario_mod
 from formation.net import wire
 from formation.net.bus import Bus, make_config
 from formation.tools.cli.main import main as cli_main
-from tests.procs import LauncherProcess, Reaper, alive, free_port, fresh_namespace, read_json
+from tests.procs import LauncherProcess, Reaper, alive, child_with, free_port, fresh_namespace, read_json
 
 pytestmark = pytest.mark.network
 
@@ -192,3 +192,19 @@ def test_an_agent_whose_law_output_blows_up_reports_it_within_a_control_period(t
     assert any(ev.get("kind") == "diverged" for ev in m["events"])
     plant = read_json(out / "diag" / "plant.json")
     assert plant["halted"]  # the plant braked the robots
+
+
+def test_a_killed_monitor_leaves_a_recording_that_verifies(tmp_path, reaper):
+    from formation.tools.viewer.viewer import verify
+
+    ns = fresh_namespace("killmon")
+    run = LauncherProcess(["--duration", "14"], tmp_path, ns, reaper)
+    assert run.wait_for("[run] started", START_TIMEOUT_S), run.output
+    time.sleep(12.0)  # past the recorder's first flush of a file-only recording (10 s)
+    monitor = child_with(ns, "monitor")
+    assert monitor is not None
+    monitor.send_signal(signal.SIGKILL)
+    assert run.wait(90) == 1  # a run without its monitor is failed, not ok
+    verify(tmp_path / "recording.rrd")  # raises when rerun rrd verify refuses it
+    m = read_json(tmp_path / "metrics.json")
+    assert m["run"]["recording"].startswith("repaired")

@@ -11,7 +11,10 @@ from __future__ import annotations
 
 import json
 import math
+import shutil
 import socket
+import subprocess
+import sys
 import uuid
 from pathlib import Path
 from typing import TYPE_CHECKING, Any
@@ -145,3 +148,30 @@ def summary_line(metrics: dict[str, Any], out: Path) -> str:
         f"final E {num(metrics.get('final_E'), 4)} m  "
         f"{short_label('paper', period if isinstance(period, (int, float)) else None)} -> {out}/metrics.json"
     )
+
+
+def _rerun_cli() -> str | None:
+    beside = Path(sys.executable).with_name("rerun")
+    return str(beside) if beside.exists() else shutil.which("rerun")
+
+
+def repair_recording(launcher: Launcher) -> str | None:
+    """A monitor that died leaves ``recording.rrd`` without its footer (``rerun rrd verify`` refuses
+    it). Rewrite it with ``rerun rrd merge`` (same chunks, a footer): it then holds the run up to the
+    monitor's last flush (at most the recorder's flush interval, 10 s, before it died). Returns what
+    was done, for metrics.json (None: nothing to do)."""
+    if launcher.monitor_failure is None:
+        return None
+    path = launcher.out / "recording.rrd"
+    if not path.exists():
+        return None
+    cli = _rerun_cli()
+    if cli is None:
+        return "incomplete: the monitor died and no rerun command was found to repair the recording"
+    tmp = path.with_suffix(".repaired.rrd")
+    done = subprocess.run([cli, "rrd", "merge", str(path), "-o", str(tmp)], capture_output=True, text=True)
+    if done.returncode != 0 or not tmp.exists():
+        tail = (done.stderr or done.stdout).strip().splitlines()[-1:] or ["no output"]
+        return f"incomplete: the monitor died and the repair failed ({tail[0]})"
+    tmp.replace(path)
+    return "repaired: the monitor died; the recording holds the run up to its last flush"
