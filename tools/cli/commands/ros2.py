@@ -1,4 +1,5 @@
-"""``formation ros2-fake-robot``: ROS-free TurtleBot3 Burgers on the ROS 2 side (rmw_zenoh layout)."""
+"""``formation ros2-fake-robot`` (ROS-free TurtleBot3 Burgers on the ROS 2 side, rmw_zenoh layout) and
+``formation bridge ros2`` (the team's robot side for ROS 2 robots: :mod:`formation.plant.ros2.bridge`)."""
 
 from __future__ import annotations
 
@@ -11,6 +12,7 @@ from collections.abc import Callable
 from pathlib import Path
 
 PROG = "formation ros2-fake-robot"
+BRIDGE_PROG = "formation bridge ros2"
 
 
 class OptionError(ValueError):
@@ -123,7 +125,119 @@ def _cmd_fake_robot(args: argparse.Namespace) -> int:
         return 1
 
 
+def build_bridge_options(args: argparse.Namespace):
+    """The bridge's frozen options; raises OptionError or BadInput naming the option and the value."""
+    from formation.plant.ros2.bridge_options import RMW_ZENOH_ROUTER, Ros2BridgeOptions
+    from formation.tools.cli import options as cli_options
+
+    robots = parse_robots(args.robots)
+    if args.ros_zenoh_config is not None and not args.ros_zenoh_config.is_file():
+        raise OptionError(f"--ros-zenoh-config {args.ros_zenoh_config}: no such file")
+    if args.zenoh_config is not None and not args.zenoh_config.is_file():
+        raise OptionError(f"--zenoh-config {args.zenoh_config}: no such file")
+    check_endpoints("--connect", args.connect)
+    check_endpoints("--listen", args.listen)
+    try:
+        from formation.plant.ros2 import rmw
+
+        rmw.fully_qualified_name("/", args.mocap_topic)
+    except ValueError as exc:
+        raise OptionError(f"--mocap-topic: {exc}") from None
+    return Ros2BridgeOptions(
+        process=cli_options.process_options(args),
+        robots=robots,
+        ros_domain=args.ros_domain,
+        namespace_pattern=args.ros_namespace_pattern,
+        pose_source=args.pose_source,
+        twist=args.twist,
+        ros_connect=check_endpoints("--ros-connect", args.ros_connect) or (RMW_ZENOH_ROUTER,),
+        ros_listen=check_endpoints("--ros-listen", args.ros_listen) or None,
+        ros_zenoh_config=args.ros_zenoh_config,
+        mocap_topic=args.mocap_topic,
+        odom_timeout_s=_positive("--odom-timeout", args.odom_timeout),
+        brake_hold_s=args.brake_hold,
+    )
+
+
+def _cmd_bridge(args: argparse.Namespace) -> int:
+    from formation.errors import BadInput
+
+    try:
+        opts = build_bridge_options(args)
+    except (OptionError, BadInput) as exc:
+        print(f"{BRIDGE_PROG}: {exc}", file=sys.stderr)
+        return 2
+    except ImportError as exc:
+        print(f"{BRIDGE_PROG}: {exc} (install the ros2 extra: pip install 'formation-hil[ros2]')", file=sys.stderr)
+        return 2
+    from formation.errors import FormationError
+    from formation.plant.ros2.bridge import main as bridge_main
+    from formation.plant.ros2.session import SessionError
+
+    try:
+        return bridge_main(opts)
+    except SessionError as exc:
+        print(f"{BRIDGE_PROG}: {exc}", file=sys.stderr)
+        return 1
+    except FormationError as exc:  # a bad scenario or robot id, a start that never came
+        print(f"{BRIDGE_PROG}: {exc}", file=sys.stderr)
+        return exc.exit_code
+
+
+def _add_ros_options(p: argparse.ArgumentParser) -> None:
+    p.add_argument(
+        "--ros-domain",
+        type=int,
+        default=int(os.environ.get("ROS_DOMAIN_ID", "0") or 0),
+        metavar="N",
+        help="ROS domain id (default: $ROS_DOMAIN_ID or 0)",
+    )
+    p.add_argument("--ros-namespace-pattern", default="robot{id}", metavar="PATTERN", help="default robot{id}")
+    p.add_argument("--twist", choices=["plain", "stamped"], default="plain", help="cmd_vel type: Twist or TwistStamped")
+    p.add_argument("--mocap-topic", default="mocap_pose", metavar="NAME", help="default mocap_pose (in the namespace)")
+
+
+def register_bridge(sub) -> dict[str, Callable[[argparse.Namespace], int]]:
+    from formation.tools.cli import options as cli_options
+
+    p = sub.add_parser(
+        "bridge",
+        help="the team's robot side for real robots (ros2: ROS 2 robots over rmw_zenoh)",
+        description="Bridges between the team's wire contract and real robots.",
+    )
+    kinds = p.add_subparsers(dest="bridge_kind", required=True, metavar="KIND")
+    b = kinds.add_parser(
+        "ros2",
+        help="ROS 2 robots over rmw_zenoh (odom in, cmd_vel out), without ROS installed",
+        description="The robot side of the team for ROS 2 robots, one process for any number of them: declares "
+        "role plant/<ids>, publishes each robot's sensor samples from its odom (world frame, head point, the "
+        "odometry's own stamp), sends velocity commands on as twists, and brakes (zero twist, held) on stale "
+        "commands, silent odometry, ctl/stop, the end of the run, the launcher's loss and SIGINT. "
+        "See docs/robots.md and docs/ros2.md.",
+    )
+    b.add_argument("--robots", required=True, metavar="IDS", help="comma-separated robot ids, e.g. 3,4")
+    cli_options.add_process_options(b)
+    g = b.add_argument_group("the ROS 2 side")
+    _add_ros_options(g)
+    g.add_argument("--pose-source", choices=["odom", "mocap"], default="odom",
+                   help="odom: the robot's odometry placed at its scenario initial pose; mocap: a PoseStamped "
+                   "per robot on --mocap-topic (velocities still from odom)")  # fmt: skip
+    g.add_argument("--ros-connect", action="append", default=[], metavar="ENDPOINT",
+                   help="Zenoh endpoint of the ROS 2 graph (default tcp/127.0.0.1:7447, rmw_zenoh's router); "
+                   "repeatable")  # fmt: skip
+    g.add_argument("--ros-listen", action="append", default=[], metavar="ENDPOINT",
+                   help="listen here on the ROS side (default tcp/127.0.0.1:0)")  # fmt: skip
+    g.add_argument("--ros-zenoh-config", type=Path, default=None, metavar="FILE",
+                   help="a Zenoh JSON5 config for the ROS side instead")  # fmt: skip
+    g.add_argument("--odom-timeout", type=float, default=0.3, metavar="S",
+                   help="brake and report a robot whose odom is silent this long (default 0.3 s)")  # fmt: skip
+    g.add_argument("--brake-hold", type=float, default=0.5, metavar="S",
+                   help="after the end, a stop or the team's loss: hold zero twists this long, then exit")  # fmt: skip
+    return {"bridge": _cmd_bridge}
+
+
 def register(sub) -> dict[str, Callable[[argparse.Namespace], int]]:
+    commands = register_bridge(sub)
     p = sub.add_parser(
         "ros2-fake-robot",
         help="ROS-free TurtleBot3 Burgers speaking ROS 2 over rmw_zenoh (cmd_vel in, odom out), to rehearse",
@@ -166,7 +280,7 @@ def register(sub) -> dict[str, Callable[[argparse.Namespace], int]]:
     p.add_argument("--physics-hz", type=float, default=200.0, metavar="HZ")
     p.add_argument("--speed-loop-tau", type=float, default=0.05, metavar="S", help="wheel-speed loop time constant")
     p.add_argument("--diag", type=Path, default=None, metavar="FILE", help="write counters as JSON here (every 1 s)")
-    return {"ros2-fake-robot": _cmd_fake_robot}
+    return {**commands, "ros2-fake-robot": _cmd_fake_robot}
 
 
 def main(argv: list[str] | None = None) -> int:
