@@ -351,6 +351,14 @@ def run_command(args: argparse.Namespace) -> int:
     except KeyboardInterrupt:
         print(f"formation {args.command}: interrupted", file=sys.stderr)
         return EXIT_INTERRUPTED
+    except BrokenPipeError:
+        raise  # main() handles it: the reader left, nothing to report
+    except OSError as exc:
+        # a path the user gave that is a directory, unreadable, on a full or read-only disk...:
+        # one line naming it (a file named: the user's input, exit 2; otherwise a failure, exit 1)
+        where = f"{exc.filename}: " if exc.filename else ""
+        print(f"formation {args.command}: {where}{exc.strerror or exc}", file=sys.stderr)
+        return BadInput.exit_code if exc.filename else 1
 
 
 if __name__ == "__main__":

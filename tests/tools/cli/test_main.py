@@ -55,6 +55,11 @@ def test_usage_mistakes_are_one_line(capsys, argv, expected):
     assert err.startswith(expected), err
 
 
+def test_a_directory_given_as_scenario_file_is_one_line(capsys, tmp_path):
+    rc, _, err = _run(capsys, "simulate", "--scenario", str(tmp_path), "--out", str(tmp_path / "out"))
+    assert rc == 2 and err == f"formation simulate: {tmp_path}: Is a directory\n"
+
+
 def test_one_line_leaves_other_messages_alone():
     assert one_line("argument --x: expected one argument") == "argument --x: expected one argument"
 
