@@ -19,6 +19,7 @@ from typing import Any
 import numpy as np
 
 from formation import scenario as scenario_mod
+from formation.errors import FormationError
 from formation.options import RecordingOptions
 from formation.results import SETTLING_FRACTION
 from formation.scenario import Scenario
@@ -52,6 +53,7 @@ class TeamRun:
     topology: str
     ticks: int
     profiles: dict[str, list[tuple[str, float]]]
+    refused: str | None = None  # the launcher refused the run before it started (its message)
 
     @property
     def speed(self) -> float:
@@ -106,8 +108,12 @@ def run_team(
         # after the start-up (imports, barrier): the profile covers the run itself
         wait_then(min(8.0, 2.0 + 0.05 * len(s.followers)), start_spies)
     t0 = time.perf_counter()
+    refused = None
     with CpuSampler(launcher_procs(launcher)) as sampler:
-        code = launcher.run()
+        try:
+            code = launcher.run()
+        except FormationError as exc:  # e.g. the pre-flight check: this machine cannot pace the run
+            code, refused = exc.exit_code, str(exc)
     wall = time.perf_counter() - t0
     for p in spies.values():
         if p is not None:
@@ -134,6 +140,7 @@ def run_team(
         launcher.topology,
         s.control_ticks,
         profiles,
+        refused,
     )
 
 
@@ -205,6 +212,9 @@ def bench_scale(duration_s: float | None) -> None:
             for clock in ("wall", "lockstep"):
                 run = run_team(s, clock, Path(tmp) / f"{robots}-{clock}")
                 rows.append(run)
+                if run.refused:
+                    print(f"  N={robots:3d} {clock:8s} refused by the launcher: {run.refused}", flush=True)
+                    continue
                 rt = run.metrics.get("realtime", {})
                 print(
                     f"  N={robots:3d} {clock:8s} exit {run.code} {run.processes} processes ({run.topology}) "
@@ -223,6 +233,9 @@ def bench_scale(duration_s: float | None) -> None:
     print("|---|---|---|---|---|---|---|---|---|---|")
     for r in rows:
         rt = r.metrics.get("realtime", {})
+        if r.refused:
+            print(f"| {r.robots} | {r.clock} | refused before the start: {r.refused.split(':')[0]} |")
+            continue
         loop = (
             f"{rt.get('loop_latency_ms_p50'):.2f} / {rt.get('loop_latency_ms_p99'):.2f}"
             if r.clock == "wall" and rt.get("loop_latency_ms_p99") is not None
@@ -261,5 +274,7 @@ def bench_scale(duration_s: float | None) -> None:
         f"{big_rt.get('kept_up')}, final E {big.metrics.get('final_E', float('nan')):.3f} m: "
         f"{verdict(bool(big_rt.get('kept_up')) and big.code == 0 and converged)}"
     )
+    if big.refused:
+        print(f"    (the 100-robot wall-clock run was refused before the start: {big.refused})")
     print(f"  {CRAZYSWARM2_NOTE}")
     print(f"whole command: {time.time() - t_start:.0f} s; load average after: {os.getloadavg()[0]:.2f}")
