@@ -352,8 +352,9 @@ def test_initial_pose_is_the_head_point():
     x0, y0, _ = s.initial_pose(r)
     assert list(plant.states[k, :3]) == [x0, y0, theta0]
     axle = np.array([x0 - d * math.cos(theta0), y0 - d * math.sin(theta0)])
-    plant.receive_command(WheelCommand(r, 0, 0.0, np.array([0.001, -0.001])))
-    plant.advance(400)
+    for _ in range(8):  # commanded every 50 ms: the watchdog (which would brake it) never trips
+        plant.receive_command(WheelCommand(r, plant.step, plant.t_s, np.array([0.001, -0.001])))
+        plant.advance(50)
     x, y, th = plant.states[k, :3]
-    assert abs(th - theta0) > 0.5  # it did turn (the watchdog zeroes the torques after 100 ms: it spins on)
+    assert abs(th - theta0) > 0.5  # it did turn
     assert np.array([x - d * math.cos(th), y - d * math.sin(th)]) == pytest.approx(axle, abs=1e-12)
