@@ -417,4 +417,5 @@ class Launcher:
 
 
 def default_out(scenario: Scenario) -> Path:
-    return Path("runs") / f"{time.strftime('%Y%m%d-%H%M%S')}-{scenario.name}-{scenario.controller}"
+    law = scenario.controller.replace(":", "-").replace("/", "-")  # a module:Class law names a path too
+    return Path("runs") / f"{time.strftime('%Y%m%d-%H%M%S')}-{scenario.name}-{law}"
