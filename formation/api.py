@@ -75,6 +75,8 @@ def run(
     restart: str | None = None,
     secure: bool = False,
     tls_dir: Path | str | None = None,
+    bridge_cmd: str | None = None,
+    fake_robots: bool = False,
 ) -> Path:
     """Run the team as processes over Zenoh on 127.0.0.1 (``formation run``); returns the run directory.
 
@@ -83,6 +85,8 @@ def run(
     control diverged, and KeyboardInterrupt when interrupted. ``restart="agents"``: an agent that
     crashes is started again instead of ending the run (wall clock). ``secure`` (or a ``tls_dir``
     holding the run's certificates): mutual TLS and the access policy on every link (docs/security.md).
+    ``bridge``: robots driven by a bridge (role ``plant/<ids>``); ``bridge_cmd="ros2"`` starts it here
+    (``formation bridge ros2``), ``fake_robots`` also ROS-free fake TurtleBot3s for it (docs/robots.md).
     """
     from .tools.launcher.launcher import Launcher, default_out
 
@@ -101,6 +105,8 @@ def run(
         restart=restart,
         secure=secure,
         tls_dir=Path(tls_dir) if tls_dir is not None else None,
+        bridge_cmd=bridge_cmd,
+        fake_robots=fake_robots,
     )
     code = launcher.run()
     if code == EXIT_INTERRUPTED:

@@ -200,9 +200,15 @@ class RunOptions:
     restart: str | None = None  # supervisor policy: "agents" restarts a crashed agent (None: a crash ends the run)
     secure: bool = False  # mutual TLS + access control (certificates in OUT/tls unless tls_dir)
     tls_dir: Path | None = None  # the run's certificates, made beforehand
+    bridge_cmd: str | None = None  # "ros2": the launcher spawns the bridge of the --bridge robots itself
+    fake_robots: bool = False  # with bridge_cmd ros2: also ROS-free fake TurtleBot3s for it (a rehearsal)
 
     def __post_init__(self) -> None:
         check_clock(self.clock)
+        if self.bridge_cmd is not None and not self.bridge:
+            raise BadInput(f"--bridge-cmd {self.bridge_cmd}: give the robots it drives with --bridge IDS")
+        if self.fake_robots and self.bridge_cmd != "ros2":
+            raise BadInput("--fake-robots needs --bridge-cmd ros2 (the fake robots speak ROS 2 to the bridge)")
         if self.lockstep_timeout_s is not None and not self.lockstep_timeout_s > 0:
             raise BadInput(f"--lockstep-timeout {self.lockstep_timeout_s:g}: must be positive (s)")
         if self.port is not None and not 0 < self.port < 65536:

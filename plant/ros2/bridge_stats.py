@@ -4,7 +4,8 @@ The process-level keys are the ones ``metrics.json``'s ``realtime`` takes from a
 (tools/launcher/merge.py ``REALTIME_KEYS``), with these meanings for a bridge:
 
 - ``achieved_sensor_hz``: ``sensor`` samples published per second, the slowest robot's;
-- ``overruns``: gaps between consecutive published samples longer than two sensor periods;
+- ``overruns``: gaps between consecutive published samples longer than twice the usual one (the larger
+  of the sensor period and the running mean gap: odometry slower than ``sensor_hz`` is no overrun);
 - ``lateness_ms_*``: from the odometry's own stamp (the measurement) to the sample's publication;
 - ``loop_latency_ms_*``: from a sample's publication to the arrival of the command that answers it;
 - ``watchdog_trips``: robots braked because their newest command went stale;
@@ -37,14 +38,19 @@ class RobotFigures:
         self.first_published_s: float | None = None
         self.last_published_s: float | None = None
         self.overruns = 0
+        self.mean_gap_s: float | None = None  # running mean of the gaps between published samples
         self.lateness_ms: deque[float] = deque(maxlen=KEPT)
         self.loop_latency_ms: deque[float] = deque(maxlen=KEPT)
         self.odom_to_twist_ms: deque[float] = deque(maxlen=KEPT)
         self.commands_stale = 0
 
     def published(self, measured_s: float, now_s: float) -> None:
-        if self.last_published_s is not None and now_s - self.last_published_s > 2.0 * self.sensor_period_s:
-            self.overruns += 1
+        if self.last_published_s is not None:
+            gap = now_s - self.last_published_s
+            usual = max(self.sensor_period_s, self.mean_gap_s or 0.0)
+            if self.samples_published >= 10 and gap > 2.0 * usual:
+                self.overruns += 1
+            self.mean_gap_s = gap if self.mean_gap_s is None else 0.95 * self.mean_gap_s + 0.05 * gap
         if self.first_published_s is None:
             self.first_published_s = now_s
         self.last_published_s = now_s

@@ -224,6 +224,19 @@ def add_run_arguments(p: argparse.ArgumentParser) -> None:
         "and the run starts when the bridge's token alive/plant/<ids joined by -> appears",
     )
     p.add_argument(
+        "--bridge-cmd",
+        default=None,
+        choices=["ros2"],
+        help="start the bridge of the --bridge robots here and supervise it (ros2: formation bridge ros2, "
+        "its ROS side on rmw_zenoh's router tcp/127.0.0.1:7447 unless --fake-robots)",
+    )
+    p.add_argument(
+        "--fake-robots",
+        action="store_true",
+        help="with --bridge-cmd ros2: also start ROS-free fake TurtleBot3s for the bridged robots "
+        "(formation ros2-fake-robot), to rehearse a lab session on one machine",
+    )
+    p.add_argument(
         "--port",
         type=int,
         default=None,
@@ -366,6 +379,8 @@ def run_options(args: argparse.Namespace) -> RunOptions:
         restart=args.restart,
         secure=args.secure or args.tls_dir is not None,
         tls_dir=args.tls_dir,
+        bridge_cmd=getattr(args, "bridge_cmd", None),
+        fake_robots=getattr(args, "fake_robots", False),
     )
 
 

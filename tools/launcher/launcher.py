@@ -36,6 +36,7 @@ from formation.options import RecordingOptions, check_restart
 from formation.scenario import Scenario
 
 from .barrier import READY_TIMEOUT_S, START_DELAY_S, RoleWatch, start_run
+from .bridged import FAKE_ROBOTS_ROLE, bridge_argv, check_bridge_cmd, fake_robots_argv, forgotten_bridge_hint
 from .events import watch_events
 from .grouping import agent_groups, group_role, hosted_roles, launcher_config, zenoh_child_config
 from .merge import merge_results
@@ -69,6 +70,7 @@ class Child:
     tail: deque = field(default_factory=lambda: deque(maxlen=20))
     reader: threading.Thread | None = None
     log_mode: str = "w"  # "a" once restarted: the log goes on
+    support: bool = False  # not a team process (the fake robots): no token, runs until torn down
 
     @property
     def name(self) -> str:
@@ -77,7 +79,7 @@ class Child:
     @property
     def roles(self) -> list[str]:
         """The liveliness roles this child declares (several for a process hosting agents)."""
-        return hosted_roles(self.role)
+        return [] if self.support else hosted_roles(self.role)
 
     @property
     def diag_names(self) -> list[str]:
@@ -102,6 +104,8 @@ class Launcher:
         topology: str | None = None,
         secure: bool = False,
         tls_dir: Path | None = None,
+        bridge_cmd: str | None = None,
+        fake_robots: bool = False,
     ):
         """``extra_args``: more command-line arguments per role (``agent/3``) or kind (``agent``);
         ``lockstep_timeout_s`` (None: the processes' default) and ``recording`` (None: the default,
@@ -132,6 +136,10 @@ class Launcher:
                 raise BadInput(f"--bridge {r}: not a robot of {scenario.source} (robots: {scenario.robot_ids})")
         if self.bridged and clock != "wall":
             raise BadInput("--bridge needs --clock wall: in lockstep the one plant owns the clock")
+        # --bridge-cmd ros2: the launcher spawns the bridge (formation bridge ros2) and, with
+        # --fake-robots, ROS-free fake TurtleBot3s for it on their own loopback port
+        self.bridge_cmd, self.fake_robots = check_bridge_cmd(bridge_cmd, fake_robots, self.bridged)
+        self.ros_port = free_port() if fake_robots else None
         self.port = listen_port or free_port()
         self.groups = agent_groups([f.id for f in scenario.followers], agents_per_process)
         n_processes = len(self.groups) + 3
@@ -152,6 +160,8 @@ class Launcher:
 
     # ------------------------------------------------------------ children
     def _argv(self, role: str) -> list[str]:
+        if role == FAKE_ROBOTS_ROLE:
+            return fake_robots_argv(self)
         sub, *rest = role.split("/")
         argv = [
             sys.executable,
@@ -178,7 +188,10 @@ class Launcher:
         if sub == "agents":  # several agents in one process
             argv[3] = "agent"
             argv += ["--robots", rest[0].replace("-", ",")]
-        if sub == "plant":
+        if sub == "plant" and self.bridge_cmd and role in self.bridge_roles():
+            argv[3:4] = ["bridge", self.bridge_cmd]
+            argv += bridge_argv(self, rest[0])
+        elif sub == "plant":
             argv += ["--ground-truth", str(self.out / "ground_truth.npz")]
             if rest:
                 argv += ["--robots", rest[0].replace("-", ",")]
@@ -196,10 +209,14 @@ class Launcher:
             plants = ["plant"]
         else:
             plants = ["plant/" + "-".join(str(r) for r in emulated)] if emulated else []
-        return [*plants, "leader", *[group_role(g) for g in self.groups], "monitor"]
+        spawned_bridge = self.bridge_roles() if self.bridge_cmd else []
+        return [*plants, *spawned_bridge, "leader", *[group_role(g) for g in self.groups], "monitor"]
+
+    def bridge_roles(self) -> list[str]:
+        return ["plant/" + "-".join(str(r) for r in self.bridged)] if self.bridged else []
 
     def external_roles(self) -> list[str]:
-        return ["plant/" + "-".join(str(r) for r in self.bridged)] if self.bridged else []
+        return [] if self.bridge_cmd else self.bridge_roles()
 
     def _spawn(self, child: Child) -> None:
         env = dict(os.environ, PYTHONUNBUFFERED="1")
@@ -239,6 +256,7 @@ class Launcher:
         if self.external_roles():
             where = f"tcp/{LOOPBACK}:{self.port}"
             self.say(f"waiting for {', '.join(self.external_roles())} (started elsewhere) on {where}")
+            self.say(forgotten_bridge_hint(self))
 
         watch = RoleWatch(bus)
 
@@ -251,12 +269,16 @@ class Launcher:
         missing = watch.wait(want, READY_TIMEOUT_S, abort)
         if missing and self.failure is None and not self.interrupted:
             self.failure = f"not ready after {READY_TIMEOUT_S:g} s: {', '.join(sorted(missing))}"
+            if set(missing) & set(self.external_roles()):
+                self.failure += " (no bridge declared it: start one, or give --bridge-cmd ros2)"
 
     def _check_children(self, before_start: bool = False) -> bool:
         """True when every child has exited; sets ``failure`` on the first abnormal exit."""
         done = True
         for c in self.children:
             rc = c.proc.poll()
+            if rc is None and c.support:  # the fake robots run until the teardown
+                continue
             if rc is None or (self.supervisor is not None and self.supervisor.waiting(c)):
                 done = False
             elif rc != 0 and self.supervisor is not None and self.supervisor.handles(c, rc):
@@ -309,6 +331,9 @@ class Launcher:
             check_port_free(self.port)
         (self.out / "scenario.toml").write_text(self.scenario.to_toml())
         self.children = [Child(r, self._argv(r), self.out / "logs" / f"{role_file(r)}.log") for r in self.roles()]
+        if self.fake_robots:  # first: the bridge finds them up when it connects
+            self.children.insert(0, Child(FAKE_ROBOTS_ROLE, self._argv(FAKE_ROBOTS_ROLE),
+                                          self.out / "logs" / "ros2-fake-robot.log", support=True))  # fmt: skip
         old = {s: signal.signal(s, self._on_sigint) for s in (signal.SIGINT, signal.SIGTERM)}
         t_start = time.time()
         try:

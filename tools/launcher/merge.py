@@ -39,11 +39,35 @@ def metrics_from_ground_truth(out: Path, scenario: Scenario) -> dict[str, Any] |
     if not gt_path.exists():
         return None
     with np.load(gt_path) as gt:
-        order = [list(gt["robot_ids"]).index(r) for r in scenario.robot_ids]
+        ids = [int(r) for r in gt["robot_ids"]]
+        if any(r not in ids for r in scenario.robot_ids) or len(gt["time"]) == 0:
+            return None  # the emulator ran only some robots (the others were bridged), or never started
+        order = [ids.index(r) for r in scenario.robot_ids]
         record = RunRecord.from_ground_truth(scenario, gt["time"], gt["states"][:, order])
     m = record.metrics()
     m["source"] = "ground_truth.npz (the monitor's results are missing)"
     return m
+
+
+def robot_sides_realtime(diag: dict[str, dict[str, Any]]) -> dict[str, Any]:
+    """The robot sides' real-time figures as one: the emulator's (``plant``), or, when robots are split
+    between an emulator and bridges (``plant-1-2``, ``plant-3-4``), the worst of each figure (the
+    lowest rate, the largest lateness and latency) and the sums of the counts."""
+    sides = [d for name, d in diag.items() if name == "plant" or name.startswith("plant-")]
+    if len(sides) <= 1:
+        return sides[0] if sides else {}
+    out: dict[str, Any] = {}
+    for k in ("samples_published", *REALTIME_KEYS):
+        values = [d[k] for d in sides if isinstance(d.get(k), (int, float))]
+        if not values:
+            out[k] = None
+        elif k == "achieved_sensor_hz":
+            out[k] = min(values)
+        elif k in ("samples_published", "overruns", "watchdog_trips", "commands_stale"):
+            out[k] = sum(values)
+        else:
+            out[k] = max(values)
+    return out
 
 
 def merge_results(launcher: Launcher, wall_s: float) -> dict[str, Any] | None:
@@ -62,7 +86,7 @@ def merge_results(launcher: Launcher, wall_s: float) -> dict[str, Any] | None:
         f = launcher.out / "diag" / f"{name}.json"
         if f.exists():
             diag[name] = json.loads(f.read_text())
-    plant = diag.get("plant", {})
+    plant = robot_sides_realtime(diag)
     failure = launcher.failure or launcher.monitor_failure
     metrics["run"] = {
         "clock": launcher.clock,

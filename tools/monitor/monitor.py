@@ -64,6 +64,12 @@ class Monitor:
         self.give_up_steps = s.rates.physics_hz // 2  # wall clock: an instant 0.5 s old is lost for good
         self.incomplete_samples = 0
         self.incomplete_ticks = 0
+        # robots whose samples come off the sensor grid (a bridge stamps the odometry's own instant):
+        # binned into the sensor period they fall in, and held over a period that got none
+        self.off_grid: set[int] = set()
+        self.newest_bin: dict[int, int] = {}
+        self.held: dict[int, np.ndarray] = {}
+        self.held_samples = 0
         # latency figures are percentiles of the recent past: bounded, whatever the run's length
         self.share_latency_ms: dict[int, deque[float]] = {r: deque(maxlen=FIGURES_KEPT) for r in self.ids}
         self.last_progress = time.monotonic()
@@ -106,7 +112,7 @@ class Monitor:
                 )
                 continue
             if a.kind is Kind.SENSOR:
-                self.samples.setdefault(f["step"], {})[robot] = np.array(f["state"])
+                self._take_sample(robot, f)
                 if self.shell.clock == "wall":
                     self.log_lag_s.append(time.time() - a.envelope.sent_s)
             elif a.kind is Kind.CMD:
@@ -198,13 +204,41 @@ class Monitor:
             self.recorder.log_links(t, health, latency, loss)
 
     # ------------------------------------------------------------ assembly
+    def _take_sample(self, robot: int, f: dict[str, Any]) -> None:
+        """File a sample under its sensor instant: its own step, or (off the grid, wall clock) the
+        instant of the sensor period it was measured in."""
+        step = f["step"]
+        period = self.sched.sensor_steps
+        if step % period and self.shell.clock == "wall":
+            self.off_grid.add(robot)
+            step -= step % period
+        self.samples.setdefault(step, {})[robot] = np.array(f["state"])
+        self.newest_bin[robot] = max(self.newest_bin.get(robot, -1), step)
+
+    def _hold_missing(self, step: int, got: dict[int, np.ndarray] | None) -> dict[int, np.ndarray] | None:
+        """An off-grid robot with no sample in this period but a later one: its last state holds."""
+        missing = [r for r in self.off_grid if (got is None or r not in got) and r in self.held]
+        missing = [r for r in missing if self.newest_bin.get(r, -1) > step]
+        if not missing:
+            return got
+        got = dict(got or {})
+        for r in missing:
+            got[r] = self.held[r]
+            self.held_samples += 1
+        self.samples[step] = got
+        return got
+
     def _assemble(self) -> None:
         """Turn complete sensor instants into ground-truth rows, in step order."""
         n = len(self.ids)
         while not self.complete:
             step = self.next_sample_step
             got = self.samples.get(step)
+            if self.off_grid and (got is None or len(got) < n):
+                got = self._hold_missing(step, got)
             if got is not None and len(got) == n:
+                for r in self.off_grid:
+                    self.held[r] = got[r]
                 del self.samples[step]
                 self._ground_truth(step, got)
                 self.next_sample_step += self.sched.sensor_steps
@@ -330,6 +364,7 @@ class Monitor:
             "monitor": {
                 "complete": self.complete,
                 "incomplete_samples": self.incomplete_samples,
+                "held_samples": self.held_samples,  # off-grid robots' periods without a sample of their own
                 "incomplete_ticks": self.incomplete_ticks,
                 "rejected": dict(self.shell.bus.rejected),
                 "rejected_by_sender": self.shell.bus.rejected_by_sender(),

@@ -76,6 +76,8 @@ def _cmd_run(args: argparse.Namespace) -> int:
         restart=o.restart,
         secure=o.secure,
         tls_dir=o.tls_dir,
+        bridge_cmd=o.bridge_cmd,
+        fake_robots=o.fake_robots,
     )
     return 0
 

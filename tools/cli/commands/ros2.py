@@ -280,6 +280,9 @@ def register(sub) -> dict[str, Callable[[argparse.Namespace], int]]:
     p.add_argument("--physics-hz", type=float, default=200.0, metavar="HZ")
     p.add_argument("--speed-loop-tau", type=float, default=0.05, metavar="S", help="wheel-speed loop time constant")
     p.add_argument("--diag", type=Path, default=None, metavar="FILE", help="write counters as JSON here (every 1 s)")
+    p.add_argument(
+        "--tag", default=None, metavar="TEXT", help="ignored: a label (formation run puts its run namespace here)"
+    )
     return {**commands, "ros2-fake-robot": _cmd_fake_robot}
 
 

@@ -1,0 +1,71 @@
+"""Bridged robots in ``formation run``: the bridge the launcher spawns (``--bridge IDS --bridge-cmd ros2``)
+and the ROS-free fake TurtleBot3s it can start for it (``--fake-robots``), to rehearse on one machine.
+
+The bridge is a team process like the others (role ``plant/<ids>``, the launcher's Zenoh options,
+``--parent-pipe``); the fake robots are not: they declare no team token and run until the teardown,
+on their own loopback port, which the bridge's ROS side connects to.
+"""
+
+from __future__ import annotations
+
+import sys
+from typing import TYPE_CHECKING
+
+from formation.errors import BadInput
+from formation.net.ports import LOOPBACK
+
+if TYPE_CHECKING:
+    from .launcher import Launcher
+
+FAKE_ROBOTS_ROLE = "ros2-fake-robot"
+BRIDGE_CMDS = ("ros2",)
+
+
+def check_bridge_cmd(cmd: str | None, fake_robots: bool, bridged: tuple[int, ...]) -> tuple[str | None, bool]:
+    """``(bridge command, fake robots)`` once checked; a BadInput naming the option otherwise."""
+    if cmd is None:
+        if fake_robots:
+            raise BadInput("--fake-robots needs --bridge-cmd ros2 (the fake robots speak ROS 2 to the bridge)")
+        return None, False
+    if cmd not in BRIDGE_CMDS:
+        raise BadInput(f"--bridge-cmd {cmd!r}: expected one of {', '.join(BRIDGE_CMDS)}")
+    if not bridged:
+        raise BadInput(f"--bridge-cmd {cmd}: give the robots it drives with --bridge IDS, e.g. --bridge 3,4")
+    return cmd, fake_robots
+
+
+def bridge_argv(launcher: Launcher, ids: str) -> list[str]:
+    """What ``formation bridge ros2`` takes beyond the common process options."""
+    argv = ["--robots", ids.replace("-", ",")]
+    if launcher.ros_port is not None:
+        argv += ["--ros-connect", f"tcp/{LOOPBACK}:{launcher.ros_port}"]
+    return argv
+
+
+def fake_robots_argv(launcher: Launcher) -> list[str]:
+    """``formation ros2-fake-robot`` for the bridged robots, listening where the bridge connects."""
+    return [
+        sys.executable,
+        "-m",
+        "formation.tools.cli.main",
+        "ros2-fake-robot",
+        "--robots",
+        ",".join(str(r) for r in launcher.bridged),
+        "--listen",
+        f"tcp/{LOOPBACK}:{launcher.ros_port}",
+        "--diag",
+        str(launcher.out / "diag" / f"{FAKE_ROBOTS_ROLE}.json"),
+        "--tag",
+        launcher.namespace,  # the run's processes are found by their namespace
+        *launcher.extra_args.get(FAKE_ROBOTS_ROLE, []),
+    ]
+
+
+def forgotten_bridge_hint(launcher: Launcher) -> str:
+    """What to start for the bridged robots the launcher waits for (one line)."""
+    ids = ",".join(str(r) for r in launcher.bridged)
+    return (
+        f"start the bridge: formation bridge ros2 --robots {ids} --scenario {launcher.out / 'scenario.toml'} "
+        f"--namespace {launcher.namespace} --connect tcp/{LOOPBACK}:{launcher.port} (or let the run start it: "
+        "--bridge-cmd ros2)"
+    )
