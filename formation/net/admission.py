@@ -89,7 +89,9 @@ class Rejections:
         self._since_summary = 0
         self._last_summary = time.monotonic()
 
-    def count(self, reason: str, sender: str | None, detail: str) -> None:
+    def count(self, reason: str, sender: str | None, detail: str | Callable[[], str]) -> None:
+        """Count one refusal; ``detail`` (or a function making it, called only when it is logged)
+        names the key and the problem."""
         sender = sender or UNKNOWN_SENDER
         with self._lock:
             self.by_reason[reason] += 1
@@ -106,7 +108,8 @@ class Rejections:
                 self._since_summary = 0
                 self._last_summary = now
         if first:
-            log.warning("%s: rejected a message (%s, from %s): %s", self.role, reason, sender, detail[:300])
+            text = detail() if callable(detail) else detail
+            log.warning("%s: rejected a message (%s, from %s): %s", self.role, reason, sender, text[:300])
         elif summary is not None:
             n, dt, totals = summary
             text = ", ".join(f"{k} {v}" for k, v in sorted(totals.items()))

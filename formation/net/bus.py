@@ -155,22 +155,38 @@ class Bus:
 
     # ------------------------------------------------------------ subscribing
     def subscribe(self, key: str, expect: str, handler: Callable[[wire.Envelope, dict[str, Any]], None]) -> None:
-        """Deliver every valid, admitted message of type ``expect`` on ``key`` to ``handler``.
+        """Deliver every valid, admitted message of type ``expect`` on ``key`` to ``handler``
+        (see :meth:`receiver`)."""
+        receive = self.receiver(key, expect, handler)
+        if "*" in key:  # a wildcard: the sample's own key is needed
 
-        On Zenoh's thread, cheapest refusal first: the size and the first byte (a message is a
-        msgpack map), then decoding (:func:`formation.net.wire.decode`), then the run's
-        plausibility checks (``admission``, when the process's shell attached one; without it only
-        the ``robot`` field is checked against the key). Every refusal is counted, none raised.
+            def on_sample(sample: zenoh.Sample) -> None:
+                receive(sample.payload.to_bytes(), str(sample.key_expr))
+
+        else:
+
+            def on_sample(sample: zenoh.Sample) -> None:
+                receive(sample.payload.to_bytes(), key)
+
+        self._subscribers.append(self.session.declare_subscriber(key, on_sample))
+
+    def receiver(
+        self, key: str, expect: str, handler: Callable[[wire.Envelope, dict[str, Any]], None]
+    ) -> Callable[[bytes, str], None]:
+        """``receive(payload, key)``: what a subscription does with each sample, on Zenoh's thread.
+
+        Cheapest refusal first: the size and the first byte (every message is a msgpack map), then
+        decoding (:func:`formation.net.wire.decode`), then the run's plausibility checks
+        (``admission``, when the process's shell attached one; without it only the ``robot`` field
+        is checked against the key), then ``handler``. Every refusal is counted, none raised; the
+        text of a refusal is only formatted when it is logged.
         """
         limit = MAX_BYTES.get(expect, DEFAULT_MAX_BYTES)
-        fixed_key = key if "*" not in key else None  # a wildcard: the sample's own key is needed
         count = self.rejections.count
 
-        def on_sample(sample: zenoh.Sample) -> None:
-            payload = sample.payload.to_bytes()
-            k = fixed_key or str(sample.key_expr)
+        def receive(payload: bytes, k: str) -> None:
             if not payload or payload[0] not in MAP_FIRST_BYTES or len(payload) > limit:
-                count(Reason.GARBAGE, None, f"{k}: {_garbage_detail(payload, expect, limit)}")
+                count(Reason.GARBAGE, None, lambda: f"{k}: {_garbage_detail(payload, expect, limit)}")
                 return
             try:
                 env, fields = wire.decode(payload, expect)
@@ -183,7 +199,7 @@ class Bus:
                     if robot is not None and f"/robot/{robot}/" not in k:
                         raise wire.WireError(Reason.WRONG_ROBOT, f"message says robot {robot}", env.sender)
             except wire.WireError as exc:
-                count(exc.reason, exc.sender, f"{k}: {exc.detail}")
+                count(exc.reason, exc.sender, lambda e=exc: f"{k}: {e.detail}")
                 return
             try:
                 handler(env, fields)
@@ -191,7 +207,7 @@ class Bus:
                 log.debug("%s: handler of %s raised", self.role, k, exc_info=True)
                 count(Reason.HANDLER_ERROR, env.sender, f"{k}: {type(exc).__name__}: {exc}")
 
-        self._subscribers.append(self.session.declare_subscriber(key, on_sample))
+        return receive
 
     def reject(self, reason: str, detail: str, sender: str | None = None) -> None:
         """Count (and, rate-limited, log) a message dropped as invalid by the process itself."""
