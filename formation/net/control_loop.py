@@ -243,24 +243,26 @@ class ControlLoop:
         self.k_next = self.sched.ticks
 
     def wall_wake_s(self, now: float) -> float:
-        """The wall instant (epoch s) by which this loop must look again even if nothing arrives."""
-        if self.sched.samples_are_clock:  # event driven: a tick runs on its sample's arrival
-            return min(now + 0.1, self.end_wall_s)
-        return self.t0 + self.k_next * self.sched.control_period_s
+        """The wall instant (epoch s) by which this loop must look again even if nothing arrives: the
+        deadline of the next tick (a sample arriving earlier wakes it anyway)."""
+        return min(self._deadline_s(self.k_next), self.end_wall_s)
+
+    def _deadline_s(self, k: int) -> float:
+        """Contract v2: tick ``k`` runs half a control period after its instant at the latest."""
+        h = self.sched.control_period_s
+        return self.t0 + k * h + 0.5 * h
 
     def wall_act(self, now: float) -> None:
-        """Run the tick that is due, if one is (on the sample taken at its control instant, or at its
-        instant on the newest sample when samples are not taken at every control instant)."""
+        """Run the tick that is due, if one is (contract v2, "Time stamps"): tick K runs as soon as a
+        sample with ``step >= K`` arrived (a robot side's odometry need not lie on the control grid),
+        and at the latest half a control period after its instant, on the newest sample; when late, the
+        newest tick due runs and the ones before it are counted as skipped."""
         sched = self.sched
-        if sched.samples_are_clock:
-            newest = self.newest_tick_sample  # the sample taken at the control instant itself
-            if newest >= sched.tick_step(self.k_next):
-                k = sched.tick_of(newest)
-                self.ticks_skipped += k - self.k_next
-                self._run_step(k, sched.tick_step(k))
-                self.k_next = k + 1
-        elif now >= self.t0 + self.k_next * sched.control_period_s:
-            k = max(self.k_next, int((now - self.t0) / sched.control_period_s))
+        h = sched.control_period_s
+        by_sample = sched.tick_of(self.newest_sample_step) if self.newest_sample_step >= 0 else -1
+        by_deadline = int((now - self.t0) / h - 0.5) if now >= self._deadline_s(self.k_next) else -1
+        k = min(max(by_sample, by_deadline), sched.ticks - 1)
+        if k >= self.k_next:
             self.ticks_skipped += k - self.k_next
             self._run_step(k, sched.tick_step(k))
             self.k_next = k + 1

@@ -278,10 +278,19 @@ class Ros2Bridge:
                     "samples_not_newer": g.counters["not_newer"],
                     "namespace": link.node.namespace,
                 }
+            end_s = self.end_step / self.physics_hz
+            if self.latch.reason == "end of run":
+                sim_time_s = end_s  # the run's end, as the emulator reports it (the launcher checks it)
+            elif self.latch.since_wall_s is not None and self.t0 is not None:
+                sim_time_s = min(end_s, max(0.0, self.latch.since_wall_s - self.t0))
+            else:
+                sim_time_s = max(0.0, time.time() - self.t0) if self.t0 is not None else 0.0
             return {
                 "role": self.shell.role,
                 "clock": "wall",
                 "kind": "ros2-bridge",
+                "sim_time_s": sim_time_s,
+                "stop_reason": self.latch.reason,
                 "robots": robots,
                 **process_realtime(self.figures, elapsed, trips),
                 "brakes": dict(self.brakes),

@@ -44,6 +44,7 @@ def bridge_argv(launcher: Launcher, ids: str) -> list[str]:
 
 def fake_robots_argv(launcher: Launcher) -> list[str]:
     """``formation ros2-fake-robot`` for the bridged robots, listening where the bridge connects."""
+    (launcher.out / "diag").mkdir(parents=True, exist_ok=True)  # its --diag file goes there
     return [
         sys.executable,
         "-m",
