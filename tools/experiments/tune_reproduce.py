@@ -67,7 +67,8 @@ def _run(job: tuple[str, int, dict[str, float], str | None]) -> dict[str, float]
     text, seed, net, cache = job
     path = None
     if cache is not None:
-        key = hashlib.sha1(json.dumps([text, seed, net], sort_keys=True).encode()).hexdigest()[:20]
+        body = "\n".join(line for line in text.splitlines() if not line.startswith("#"))  # not the source comment
+        key = hashlib.sha1(json.dumps([body, seed, net], sort_keys=True).encode()).hexdigest()[:20]
         path = Path(cache) / f"{key}.json"
         if path.exists():
             return json.loads(path.read_text())
@@ -117,10 +118,15 @@ def paired_permutation_p(a: np.ndarray, b: np.ndarray) -> float:
     return float(np.mean(sums >= observed - 1e-12 * max(1.0, observed)))
 
 
+def _num(v: float, sig: int) -> str:
+    """``sig`` significant digits, but never in exponent form for numbers >= 1 (1.98e+04 reads badly)."""
+    return f"{v:.0f}" if abs(v) >= 10 ** (sig - 1) else f"{v:.{sig}g}"
+
+
 def _cell(v: np.ndarray) -> str:
     if not np.all(np.isfinite(v)):
         return "diverged"
-    return f"{v.mean():.4g} ± {v.std(ddof=1):.2g}" if len(v) > 1 else f"{v.mean():.4g}"
+    return f"{_num(v.mean(), 4)} ± {_num(v.std(ddof=1), 2)}" if len(v) > 1 else _num(v.mean(), 4)
 
 
 def markdown(title: str, tuned: dict, default: dict, gains: dict[str, dict], seeds: tuple[int, ...]) -> str:
@@ -157,7 +163,11 @@ def markdown(title: str, tuned: dict, default: dict, gains: dict[str, dict], see
                 d = tuned[REFERENCE][key] - tuned[law][key]
                 p = paired_permutation_p(tuned[REFERENCE][key], tuned[law][key])
                 mark = " **" if p < alpha else ""
-                cells.append("n/a" if math.isnan(p) else f"{d.mean():+.4g} (p = {p:.2g}){mark}")
+                cells.append(
+                    "n/a"
+                    if math.isnan(p)
+                    else f"{'+' if d.mean() >= 0 else '-'}{_num(abs(d.mean()), 3)} (p = {p:.2g}){mark}"
+                )
             lines.append(f"| {key} | " + " | ".join(cells) + " |")
     return "\n".join(lines) + "\n"
 
