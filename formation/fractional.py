@@ -179,6 +179,10 @@ class _WeightedSum:
             self._history = _History(channels, window)
         self._c = weights(LOCAL_SAMPLES if self._bounded else 1024 if window is None else window)
 
+    def amend_newest(self, delta: np.ndarray) -> None:
+        """Add ``delta`` to the newest sample held (it is always in the exact part of the memory)."""
+        self._history.newest_first()[:, 0] += delta
+
     def push(self, x: np.ndarray) -> np.ndarray:
         """Push the newest sample; return the weighted sum over the whole past (shape (channels,))."""
         self._history.push(x)
@@ -218,6 +222,11 @@ class GrunwaldLetnikov:
     def step(self, x: np.ndarray | float) -> np.ndarray:
         """Push the sample at the current instant; return D^q at that instant (shape (channels,))."""
         return self._scale * self._sum.push(x)
+
+    def amend_newest(self, delta: np.ndarray) -> None:
+        """Correct the newest sample by ``delta`` (anti-windup back-calculation: the sample becomes
+        what was really applied); the next step's value uses the corrected history."""
+        self._sum.amend_newest(np.asarray(delta, dtype=float))
 
 
 class CaputoL1:

@@ -199,7 +199,7 @@ class Adfoftsmc(FormationLaw):
         if not self.integer_order:
             # u = (coupling - D w) / kappa, and D weighs the newest sample by h^-q (w_0 = 1)
             delta_w = -self.kappa * (np.asarray(u_applied) - u) * self.h ** (1.0 - self.gains.order)
-            _amend_newest(self._rl, delta_w)
+            self._rl.amend_newest(delta_w)
 
     def _adapt(self, s: np.ndarray, neighbour_abs_s: np.ndarray) -> None:
         g = self.gains
@@ -210,8 +210,3 @@ class Adfoftsmc(FormationLaw):
         drive = np.maximum(np.abs(s) - self.eps, 0.0) - g.leakage * self.rho
         self.rho = np.minimum(np.maximum(self.rho + self.h * g.gamma * drive, 0.0), g.rho_max)
 
-
-def _amend_newest(op: GrunwaldLetnikov, delta: np.ndarray) -> None:
-    """Add ``delta`` to the newest sample ``op`` holds (every memory kind keeps it in its exact window)."""
-    newest_first = op._sum._history.newest_first()  # a view of the buffer (fractional.py has no public setter)
-    newest_first[:, 0] += delta

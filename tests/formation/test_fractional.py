@@ -309,3 +309,17 @@ def test_bad_memory_choices_are_refused_with_the_reason():
         CaputoL1(A, 1e-3, memory="short")
     with pytest.raises(ValueError, match="takes no window"):
         GrunwaldLetnikov(Q, 1e-3, window=100, memory="bounded")
+
+
+@pytest.mark.parametrize("memory", ["full", "bounded"])
+def test_amending_the_newest_sample_equals_having_pushed_the_corrected_one(memory):
+    rng = np.random.default_rng(5)
+    x = rng.normal(size=(300, 2))
+    delta = np.array([0.3, -0.2])
+    amended, direct = GrunwaldLetnikov(Q, 1e-3, 2, memory=memory), GrunwaldLetnikov(Q, 1e-3, 2, memory=memory)
+    for k, v in enumerate(x):
+        amended.step(v)
+        direct.step(v + delta if k == 150 else v)
+        if k == 150:
+            amended.amend_newest(delta)
+    assert np.allclose(amended.step(x[0]), direct.step(x[0]), rtol=1e-12, atol=1e-12)
