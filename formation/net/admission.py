@@ -201,6 +201,9 @@ class Admission:
                 if robot is not None and robot not in self.robot_ids:
                     raise WireError(Reason.WRONG_ROBOT, f"{key}: robot {robot} is not in the scenario")
                 wire_checks.check_robot(key, fields)
+                if robot == self.leader_id and msg_type in ("cmd", "share") and sender != "leader":
+                    # agent/<leader id> is no owner of the leader's keys (key_owner_ok lets it pass)
+                    raise WireError(Reason.WRONG_SENDER, f"{sender!r} may not put on {key}")
                 wire_checks.check_stamp(msg_type, fields, self.physics_hz, self.control_hz)
                 step = fields["step"]
                 wire_checks.check_not_future(step, self.latest_step())

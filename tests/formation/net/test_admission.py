@@ -58,6 +58,7 @@ def test_only_the_owner_of_a_key_may_put_on_it(s):
     assert reason(plant, "robot/3/cmd", "cmd", "agent/2", cmd(3, 0)) == "wrong_sender"
     assert reason(plant, "robot/3/cmd", "cmd", "leader", cmd(3, 0)) == "wrong_sender"
     assert reason(plant, f"robot/{leader}/cmd", "cmd", "leader", cmd(leader, 0)) is None
+    assert reason(plant, f"robot/{leader}/cmd", "cmd", f"agent/{leader}", cmd(leader, 0)) == "wrong_sender"
     # a share claiming another sender, on the leader's key and on a follower's
     assert reason(agent, f"robot/{leader}/share", "share", "agent/2", share(leader, 0)) == "wrong_sender"
     assert reason(agent, "robot/2/share", "share", "agent/3", share(2, 0)) == "wrong_sender"
