@@ -217,7 +217,8 @@ class Ros2Bridge:
             if reason is not None and self.latch.trip(reason, now):
                 self._event(f"every robot braked: {reason}")
             for r in self.opts.robots:
-                change = self.watches[r].update(now) if now >= self.t0 else None
+                running = now >= self.t0 and not self.latch.tripped  # after the run, silence is no news
+                change = self.watches[r].update(now) if running else None
                 if change == "silent":
                     self._event(f"robot {r}: odometry stopped (nothing for {self.opts.odom_timeout_s:g} s): braked")
                 elif change == "back":
