@@ -329,10 +329,42 @@ def _scale(duration_s: float | None) -> None:
     bench_scale(duration_s)
 
 
-BENCHES = {"core": bench_core, "loop": bench_loop, "monitor": bench_monitor, "scale": _scale}
+def _wire(duration_s: float | None) -> None:
+    from .wire import bench_wire
+
+    bench_wire(duration_s)
 
 
-def main(what: str, duration_s: float | None = None, profile: bool = False, robots: int | None = None) -> int:
+def _secure(duration_s: float | None) -> None:
+    from .secure import bench_secure
+
+    bench_secure()
+
+
+def _flood(duration_s: float | None) -> None:
+    from .flood import bench_flood
+
+    bench_flood(duration_s)
+
+
+BENCHES = {
+    "core": bench_core,
+    "loop": bench_loop,
+    "monitor": bench_monitor,
+    "scale": _scale,
+    "wire": _wire,
+    "secure": _secure,
+    "flood": _flood,
+}
+
+
+def main(
+    what: str,
+    duration_s: float | None = None,
+    profile: bool = False,
+    robots: int | None = None,
+    minutes: float = 30.0,
+) -> int:
     """Print the figures of benchmark ``what`` (core, loop, monitor or scale); ``duration_s`` of each run.
 
     ``profile`` (loop): where the CPU goes, per tick, per process and thread (and py-spy's view when
@@ -344,6 +376,10 @@ def main(what: str, duration_s: float | None = None, profile: bool = False, robo
         bench_loop_profile(duration_s)
     elif what == "monitor":
         bench_monitor(duration_s, (robots or 20) - 1)
+    elif what == "soak":
+        from .soak import bench_soak
+
+        bench_soak(minutes)
     else:
         BENCHES[what](duration_s)
     return 0

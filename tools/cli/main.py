@@ -158,7 +158,7 @@ def _cmd_snapshot(args: argparse.Namespace) -> int:
 def _cmd_bench(args: argparse.Namespace) -> int:
     from formation.tools.bench import bench
 
-    return bench.main(args.what, args.duration, profile=args.profile, robots=args.robots)
+    return bench.main(args.what, args.duration, profile=args.profile, robots=args.robots, minutes=args.minutes)
 
 
 # Commands defined in their own module under formation.tools.cli.commands: each module has
@@ -304,16 +304,19 @@ def build_parser() -> argparse.ArgumentParser:
     p = sub.add_parser("bench", help="print speed and latency figures (core, loop, monitor)")
     p.add_argument(
         "what",
-        choices=["core", "loop", "monitor", "scale"],
+        choices=["core", "loop", "monitor", "scale", "wire", "secure", "flood", "soak"],
         help="core: the in-process simulation; loop: latency and pacing of the networked team; "
         "monitor: whether the monitor keeps up with a 20-robot team at 100 Hz; scale: the team at "
-        "N = 6, 20, 50, 100 robots, wall clock and lockstep",
+        "N = 6, 20, 50, 100 robots, wall clock and lockstep; wire: decoding cost per message; secure: "
+        "round trip over TCP, mutual TLS, the policy, a router; flood: cost per refused message and the "
+        "flood a process absorbs; soak: a long run's memory, recording size and latency drift (--minutes)",
     )
     p.add_argument("--duration", type=float, default=None, metavar="S")
     p.add_argument(
         "--profile", action="store_true", help="loop: CPU per tick per process and thread (py-spy too if installed)"
     )
     p.add_argument("--robots", type=int, default=None, metavar="N", help="monitor: robots of the replayed team (20)")
+    p.add_argument("--minutes", type=float, default=30.0, metavar="M", help="soak: length of the run (default 30)")
     commands["bench"] = _cmd_bench
 
     import importlib
