@@ -235,7 +235,7 @@ class PlantProcess:
                 next_diag = now + DIAG_PERIOD_S
 
     # ------------------------------------------------------------ ending
-    def halt(self, reason: str, max_s: float = 5.0) -> None:
+    def halt(self, reason: str, max_s: float = 3.0) -> None:
         """Brake every robot to rest (at most ``max_s`` of simulated time) and hold them: the end."""
         core = self.core
         if self.run_end_s is None:
@@ -287,7 +287,9 @@ def main(options: PlantOptions) -> int:
                 plant.halt(f"diverged: {exc}")
                 raise
             log.info("plant done at t = %.3f s (%s)", plant.core.t_s, shell.stop_reason or "end of run")
-            plant.halt(shell.stop_reason or END_OF_RUN)
+            # stopped by a signal: the teardown is waiting, brake for at most a second of simulated time
+            signalled = shell.stop_reason in ("SIGINT", "SIGTERM")
+            plant.halt(shell.stop_reason or END_OF_RUN, max_s=1.0 if signalled else 3.0)
             return 0
         finally:
             plant.save(time.time() - start_wall if start_wall else None)

@@ -259,7 +259,7 @@ class PlantCore:
             self._block_pos += 1
             self.states = rk4_step(self.states, self.tau, delta, self.params, self.h)
             self.step += 1
-            if self.halted is not None and self.at_rest_s is None and self.at_rest():
+            if self.halted is not None and self.at_rest_s is None and self.step % 10 == 0 and self.at_rest():
                 self.at_rest_s = self.t_s
 
     @property
