@@ -48,14 +48,18 @@ class ProcessCpu:
     name: str
     pid: int
     threads: dict[int, tuple[str, float]] = field(default_factory=dict)
+    baseline: dict[int, float] = field(default_factory=dict)  # CPU s per thread at the run's start
+
+    def _used(self, tid: int) -> float:
+        return self.threads[tid][1] - self.baseline.get(tid, 0.0)
 
     @property
     def main_s(self) -> float:
-        return self.threads.get(self.pid, ("", 0.0))[1]
+        return self._used(self.pid) if self.pid in self.threads else 0.0
 
     @property
     def other_s(self) -> float:
-        return sum(t for tid, (_, t) in self.threads.items() if tid != self.pid)
+        return sum(self._used(tid) for tid in self.threads if tid != self.pid)
 
     @property
     def total_s(self) -> float:
@@ -64,9 +68,9 @@ class ProcessCpu:
     def by_name(self) -> Counter[str]:
         """CPU s per thread name, the digits of pool threads folded (``rx-3`` -> ``rx-*``)."""
         c: Counter[str] = Counter()
-        for tid, (name, t) in self.threads.items():
+        for tid, (name, _) in self.threads.items():
             key = "main" if tid == self.pid else name.rstrip("0123456789") + ("*" if name[-1:].isdigit() else "")
-            c[key] += t
+            c[key] += self._used(tid)
         return c
 
 
@@ -92,6 +96,12 @@ class CpuSampler:
         while not self._stop.is_set():
             self.sample()
             self._stop.wait(self.period_s)
+
+    def mark(self) -> None:
+        """From now on count only what is used after this instant (start-up excluded)."""
+        self.sample()
+        for pc in self.seen.values():
+            pc.baseline = {tid: t for tid, (_, t) in pc.threads.items()}
 
     def sample(self) -> None:
         for name, pid in self.procs().items():

@@ -110,6 +110,14 @@ def run_team(
     t0 = time.perf_counter()
     refused = None
     with CpuSampler(launcher_procs(launcher)) as sampler:
+        say = launcher.say
+
+        def say_and_mark(text: str) -> None:
+            if text == "started":  # the processes' start-up (interpreter, imports, barrier) is not counted
+                sampler.mark()
+            say(text)
+
+        launcher.say = say_and_mark
         try:
             code = launcher.run()
         except FormationError as exc:  # e.g. the pre-flight check: this machine cannot pace the run
