@@ -1,81 +1,103 @@
-"""A bridge written from the wire contract alone (examples/bridge_template.py) drives the leader."""
+"""A bridge written from the wire contract alone (examples/bridge_template.py) drives the leader, or two
+followers from one process; a run whose bridge never comes says so in one line, without a traceback."""
 
 from __future__ import annotations
 
 import json
 import subprocess
 import sys
+import time
 from pathlib import Path
 
 import numpy as np
 import pytest
 
 from formation import scenario as scenario_mod
-from tests.procs import Reaper, formation_cmd, free_port, fresh_namespace
+from tests.procs import REPO, Reaper, formation_cmd, free_port, fresh_namespace
 
 pytestmark = pytest.mark.network
-BRIDGE = Path(__file__).resolve().parents[2] / "examples" / "bridge_template.py"
+BRIDGE = REPO / "examples" / "bridge_template.py"
 
 
-def test_the_template_bridge_takes_the_leaders_place(tmp_path):
-    s = scenario_mod.load("paper-100hz").with_overrides(duration_s=5.0)
+def _run_with_template(tmp_path: Path, ids: str, duration_s: float = 5.0):
+    """``formation run --bridge IDS`` and the template bridge for IDS; returns (launcher output, rc, bridge rc)."""
     ns, port = fresh_namespace("bridge"), free_port()
     reaper = Reaper()
     reaper.track_namespace(ns)
     run = bridge = None
     try:
         run = subprocess.Popen(
-            [
-                *formation_cmd(),
-                "run",
-                "--duration",
-                "5",
-                "--bridge",
-                str(s.leader.id),
-                "--port",
-                str(port),
-                "--namespace",
-                ns,
-                "--out",
-                str(tmp_path),
-                "--no-rerun",
-            ],
-            stdout=subprocess.PIPE,
-            stderr=subprocess.STDOUT,
-            text=True,
-        )
+            [*formation_cmd(), "run", "--duration", str(duration_s), "--bridge", ids, "--port", str(port),
+             "--namespace", ns, "--out", str(tmp_path), "--no-rerun"],
+            stdout=subprocess.PIPE, stderr=subprocess.STDOUT, text=True,
+        )  # fmt: skip
         reaper.track(run.pid)
+        scenario_file = tmp_path / "scenario.toml"
+        deadline = time.monotonic() + 30
+        while not scenario_file.exists() and time.monotonic() < deadline:
+            time.sleep(0.05)
         bridge = subprocess.Popen(
-            [
-                sys.executable,
-                str(BRIDGE),
-                "--robot",
-                str(s.leader.id),
-                "--namespace",
-                ns,
-                "--connect",
-                f"tcp/127.0.0.1:{port}",
-                "--duration",
-                "5",
-            ]
-        )
+            [sys.executable, str(BRIDGE), "--robots", ids, "--scenario", str(scenario_file), "--namespace", ns,
+             "--connect", f"tcp/127.0.0.1:{port}"],
+            stdout=subprocess.PIPE, stderr=subprocess.STDOUT, text=True,
+        )  # fmt: skip
         reaper.track(bridge.pid)
         out, _ = run.communicate(timeout=120)
-        assert run.returncode == 0, out
-        assert "waiting for plant/6 (started elsewhere)" in out
-        assert bridge.wait(timeout=30) == 0
-        m = json.loads((tmp_path / "metrics.json").read_text())
-        assert m["samples"] == 500
-        ts = np.load(tmp_path / "timeseries.npz")
-        leader = list(ts["robot_ids"]).index(s.leader.id)
-        # the bridged leader followed its reference (x = 0.25 + 0.25 t) to within a few centimetres
-        assert abs(ts["states"][-1, leader, 0] - (0.25 + 0.25 * ts["time"][-1])) < 0.1
-        assert m["final_E"] < 0.5 * ts["E"][0]
-        # the emulator ran only the followers
-        assert (tmp_path / "diag" / "plant-1-2-3-4-5.json").exists()
+        bridge_out, _ = bridge.communicate(timeout=30)
+        return out, run.returncode, bridge.returncode, bridge_out
     finally:
         for p in (run, bridge):
             if p is not None and p.poll() is None:
                 p.kill()
         reaper.cleanup()
         assert not reaper.survivors()
+
+
+def test_the_template_bridge_takes_the_leaders_place(tmp_path):
+    s = scenario_mod.load("paper-100hz")
+    out, rc, bridge_rc, bridge_out = _run_with_template(tmp_path, str(s.leader.id))
+    assert rc == 0, out
+    assert "waiting for plant/6 (started elsewhere)" in out
+    assert bridge_rc == 0, bridge_out
+    assert "plant/6 braked and done" in bridge_out
+    m = json.loads((tmp_path / "metrics.json").read_text())
+    assert m["samples"] == 500
+    ts = np.load(tmp_path / "timeseries.npz")
+    leader = list(ts["robot_ids"]).index(s.leader.id)
+    # the bridged leader followed its reference (x = 0.25 + 0.25 t) to within a few centimetres
+    assert abs(ts["states"][-1, leader, 0] - (0.25 + 0.25 * ts["time"][-1])) < 0.1
+    assert m["final_E"] < 0.5 * ts["E"][0]
+    # the emulator ran only the followers
+    assert (tmp_path / "diag" / "plant-1-2-3-4-5.json").exists()
+
+
+def test_one_template_process_serves_robots_3_and_4(tmp_path):
+    out, rc, bridge_rc, bridge_out = _run_with_template(tmp_path, "3,4", duration_s=8.0)
+    assert rc == 0, out
+    assert "waiting for plant/3-4 (started elsewhere)" in out
+    assert bridge_rc == 0 and "plant/3-4 braked and done (end of run" in bridge_out, bridge_out
+    m = json.loads((tmp_path / "metrics.json").read_text())
+    ts = np.load(tmp_path / "timeseries.npz")
+    assert m["final_E"] < 0.5 * ts["E"][0], (m["final_E"], ts["E"][0])
+    assert (tmp_path / "diag" / "plant-1-2-5-6.json").exists()
+    assert m["network"]["rejected"].get("agent-3", {}) == {}  # its samples passed every agent's checks
+
+
+def test_a_forgotten_bridge_is_one_clear_line_and_no_traceback(tmp_path, monkeypatch, capsys):
+    """``formation run --bridge 3,4`` with nothing started: the launcher says what to start, then fails
+    in one line (the 60 s wait is shortened here)."""
+    from formation import api
+    from formation.errors import RunFailed
+    from formation.tools.launcher import launcher as launcher_mod
+
+    monkeypatch.setattr(launcher_mod, "READY_TIMEOUT_S", 10.0)
+    s = scenario_mod.load("paper-100hz").with_overrides(duration_s=2.0)
+    with pytest.raises(RunFailed) as exc:
+        api.run(s, tmp_path, bridge=(3, 4), recording=None, echo=False, namespace=fresh_namespace("nobridge"))
+    text = str(exc.value)
+    assert "not ready after 10 s: " in text
+    assert "plant/3-4 (no bridge declared it: start one, or give --bridge-cmd ros2)" in text
+    assert "\n" not in text and "Traceback" not in text and "ValueError" not in text
+    console = capsys.readouterr().out
+    assert "start the bridge, e.g.: formation bridge ros2 --robots 3,4 --scenario" in console
+    assert "Traceback" not in console

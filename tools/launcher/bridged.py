@@ -66,7 +66,7 @@ def forgotten_bridge_hint(launcher: Launcher) -> str:
     """What to start for the bridged robots the launcher waits for (one line)."""
     ids = ",".join(str(r) for r in launcher.bridged)
     return (
-        f"start the bridge: formation bridge ros2 --robots {ids} --scenario {launcher.out / 'scenario.toml'} "
+        f"start the bridge, e.g.: formation bridge ros2 --robots {ids} --scenario {launcher.out / 'scenario.toml'} "
         f"--namespace {launcher.namespace} --connect tcp/{LOOPBACK}:{launcher.port} (or let the run start it: "
         "--bridge-cmd ros2)"
     )
