@@ -65,6 +65,7 @@ class Ros2Bridge:
         self.command_timeout_s = s.plant.command_timeout_ms / 1000.0
         self.t0: float | None = None
         self.started_wall: float | None = None
+        self.created_wall = time.time()
         self.latch = BrakeLatch()
         self.launcher_seen = False
         self.launcher_lost = False
@@ -291,6 +292,8 @@ class Ros2Bridge:
                 "clock": "wall",
                 "kind": "ros2-bridge",
                 "sim_time_s": sim_time_s,
+                "cpu_s": time.process_time(),  # CPU of this process (every thread, start-up included)
+                "wall_s": time.time() - self.created_wall,
                 "stop_reason": self.latch.reason,
                 "robots": robots,
                 **process_realtime(self.figures, elapsed, trips),

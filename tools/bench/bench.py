@@ -347,7 +347,14 @@ def _flood(duration_s: float | None) -> None:
     bench_flood(duration_s)
 
 
+def _bridge(duration_s: float | None) -> None:
+    from .bridge import bench_bridge
+
+    bench_bridge(duration_s)
+
+
 BENCHES = {
+    "bridge": _bridge,
     "core": bench_core,
     "loop": bench_loop,
     "monitor": bench_monitor,

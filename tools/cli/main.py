@@ -304,12 +304,13 @@ def build_parser() -> argparse.ArgumentParser:
     p = sub.add_parser("bench", help="print speed and latency figures (core, loop, monitor)")
     p.add_argument(
         "what",
-        choices=["core", "loop", "monitor", "scale", "wire", "secure", "flood", "soak"],
+        choices=["core", "loop", "monitor", "scale", "wire", "secure", "flood", "soak", "bridge"],
         help="core: the in-process simulation; loop: latency and pacing of the networked team; "
         "monitor: whether the monitor keeps up with a 20-robot team at 100 Hz; scale: the team at "
         "N = 6, 20, 50, 100 robots, wall clock and lockstep; wire: decoding cost per message; secure: "
         "round trip over TCP, mutual TLS, the policy, a router; flood: cost per refused message and the "
-        "flood a process absorbs; soak: a long run's memory, recording size and latency drift (--minutes)",
+        "flood a process absorbs; soak: a long run's memory, recording size and latency drift (--minutes); "
+        "bridge: latency through the ROS 2 bridge against the emulator's, CPU per bridged robot",
     )
     p.add_argument("--duration", type=float, default=None, metavar="S")
     p.add_argument(
