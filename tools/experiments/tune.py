@@ -46,7 +46,7 @@ def parse_objective(text: str) -> tuple[str, ...]:
     if len(parts) == 2 and all(p in MEASURES for p in parts) and parts[0] != parts[1]:
         return parts
     raise ScenarioError(
-        f"tune: --objective {text!r}: expected one of {', '.join(SINGLE)} or two of {', '.join(MEASURES)} (e.g. ise,tv)"
+        f"--objective {text!r}: expected one of {', '.join(SINGLE)} or two of {', '.join(MEASURES)} (e.g. ise,tv)"
     )
 
 
@@ -58,9 +58,9 @@ def parse_seeds(text: str) -> tuple[int, ...]:
             lo, sep, hi = part.strip().partition("-")
             seeds += list(range(int(lo), int(hi) + 1)) if sep else [int(lo)]
     except ValueError:
-        raise ScenarioError(f"tune: seeds {text!r}: expected a range like 1-5 or a list like 1,3,7") from None
+        raise ScenarioError(f"seeds {text!r}: expected a range like 1-5 or a list like 1,3,7") from None
     if not seeds or min(seeds) < 0 or len(set(seeds)) != len(seeds):
-        raise ScenarioError(f"tune: seeds {text!r}: need at least one seed, all >= 0, none twice")
+        raise ScenarioError(f"seeds {text!r}: need at least one seed, all >= 0, none twice")
     return tuple(seeds)
 
 
@@ -138,11 +138,11 @@ class TuneSpec:
 
     def check(self) -> None:
         if not (math.isfinite(self.budget_mps2) and self.budget_mps2 > 0):
-            raise ScenarioError(f"tune: --budget-mps2 {self.budget_mps2}: must be a finite number > 0")
+            raise ScenarioError(f"--budget-mps2 {self.budget_mps2}: must be a finite number > 0")
         if self.trials < 1 or self.batch < 1:
-            raise ScenarioError(f"tune: --trials {self.trials} / --batch {self.batch}: must be >= 1")
+            raise ScenarioError(f"--trials {self.trials} / --batch {self.batch}: must be >= 1")
         if self.prune_factor and (len(self.objective) > 1 or self.prune_factor < 1):
-            raise ScenarioError(f"tune: --prune {self.prune_factor}: needs one objective and a factor >= 1")
+            raise ScenarioError(f"--prune {self.prune_factor}: needs one objective and a factor >= 1")
 
 
 def _sampler(spec: TuneSpec, done: int):
@@ -201,7 +201,7 @@ def open_study(spec: TuneSpec, base: scenario_mod.Scenario):
         if json.loads(json.dumps(stored)) != json.loads(json.dumps(attrs)):
             diff = [k for k in attrs if json.dumps(stored[k]) != json.dumps(attrs[k])]
             raise ScenarioError(
-                f"tune: {spec.out / 'study.db'}: stored study differs in {', '.join(diff)}; use another --out"
+                f"{spec.out / 'study.db'}: the stored study differs in {', '.join(diff)}; use another --out"
             )
     for t in study.get_trials(deepcopy=False, states=(optuna.trial.TrialState.RUNNING,)):
         study.tell(t.number, state=optuna.trial.TrialState.FAIL)  # left by an interrupted batch

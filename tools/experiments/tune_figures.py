@@ -121,5 +121,5 @@ def pareto_from_dirs(dirs: list[Path], path: Path) -> Path:
     if not summaries:
         from formation.config import ScenarioError
 
-        raise ScenarioError(f"tune: --pareto-figure {' '.join(map(str, dirs))}: no tune.json found")
+        raise ScenarioError(f"--pareto-figure {' '.join(map(str, dirs))}: no tune.json found")
     return pareto(summaries, path)

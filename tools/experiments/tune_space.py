@@ -52,7 +52,7 @@ SPACES: dict[str, dict[str, Bound]] = {
 }
 
 
-def check_space(law: str, space: dict[str, Bound], where: str = "tune") -> None:
+def check_space(law: str, space: dict[str, Bound], where: str = "search space") -> None:
     """A one-line ScenarioError for a law or bound the tuner cannot use."""
     if law not in LAWS:
         raise ScenarioError(f"{where}: --controller {law!r}: unknown law (known: {', '.join(LAWS)})")
@@ -85,7 +85,7 @@ def parse_space(law: str, text: str | None) -> dict[str, Bound]:
                 raise ValueError
             space[key.strip()] = Bound(float(parts[0]), float(parts[1]), log=len(parts) == 2 or parts[2] == "log")
         except ValueError:
-            raise ScenarioError(f"tune: --space {item!r}: expected GAIN=LOW:HIGH[:log|:lin]") from None
+            raise ScenarioError(f"--space {item!r}: expected GAIN=LOW:HIGH[:log|:lin]") from None
     check_space(law, space)
     return space
 
