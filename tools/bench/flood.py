@@ -124,7 +124,7 @@ def receive_costs(n: int = 20000) -> dict[str, tuple[float, float]]:
             times = []
             for receive in (before, now):
                 best = float("inf")
-                for _ in range(3):
+                for _ in range(5):
                     t0 = time.perf_counter()
                     for p in payloads:
                         receive(p, key)
@@ -353,26 +353,30 @@ def bench_flood(duration_s: float | None = None) -> None:
         f"Absorbed flood: an agent-shaped receiver (5 keys, 100 Hz loop) and a flooder of garbage on "
         f"every key, {duration_s or WINDOW_S:g} s per rate:"
     )
-    print("  path    rate/s   sent/s  refused/s   CPU %  CPU us/refused  late p50 ms  late p99 ms  skipped")
+    print("  (before: the previous path delivers wrong-sender and future-step messages; it had no such check)")
+    print("  path    rate/s   sent/s  refused/s   CPU %  net CPU us/refused  late p50 ms  late p99 ms  skipped")
     for path in ("before", "now"):
         rows = absorb(window_s=duration_s or WINDOW_S, path=path)
         base = rows[0]["late_ms_p99"]
         absorbed, broken = 0, False
         for r in rows:
-            per = r.get("cpu_us_per_refused")
+            # CPU per refused message, net of the unflooded process's own CPU
+            net = (r["cpu_percent"] - rows[0]["cpu_percent"]) / 100.0
+            per = net / r["refused_per_s"] * 1e6 if r["refused_per_s"] else None
             print(
                 f"  {path:6s} {r['rate']:6d} {r.get('sent_per_s', 0):8.0f} {r['refused_per_s']:10.0f} "
-                f"{r['cpu_percent']:7.1f} {per if per is not None else float('nan'):15.1f} "
+                f"{r['cpu_percent']:7.1f} {per if per is not None else float('nan'):19.1f} "
                 f"{r['late_ms_p50']:12.2f} {r['late_ms_p99']:12.2f} {r['skipped']:8d}"
             )
-            kept = r["late_ms_p99"] <= base + P99_MARGIN_MS and r["skipped"] == 0
+            # kept: p99 within the margin of unflooded, and no more ticks skipped than unflooded (+1 %)
+            kept = r["late_ms_p99"] <= base + P99_MARGIN_MS and r["skipped"] <= rows[0]["skipped"] + r["ticks"] // 100
             refused_all = not r["rate"] or r["refused_per_s"] > 0.8 * r["rate"]
             if kept and refused_all and not broken:
                 absorbed = r["rate"]
             else:
                 broken = True  # absorbed: the highest rate below the first that was not
         print(
-            f"  {path}: absorbed {absorbed} msg/s (loop p99 within {P99_MARGIN_MS:g} ms of unflooded, no tick skipped)"
+            f"  {path}: absorbed {absorbed} msg/s (loop p99 within {P99_MARGIN_MS:g} ms of unflooded, as few skips)"
         )
 
 
