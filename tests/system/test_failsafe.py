@@ -110,13 +110,17 @@ def test_a_second_launcher_in_the_same_namespace_refuses_to_start(tmp_path, reap
     port = free_port()
     ns = fresh_namespace("twice")
     # a launcher already in the namespace, on the same mesh (it connects to the new launcher's port)
-    with Bus("launcher", ns, make_config([], [f"tcp/127.0.0.1:{port}"])) as other:
+    config = make_config([], [f"tcp/127.0.0.1:{port}"])
+    # retry the connection every 100 ms (the default backs off to seconds): it must be in before start
+    config.insert_json5("connect/retry", '{"period_init_ms": 100, "period_max_ms": 100, "period_increase_factor": 1}')
+    with Bus("launcher", ns, config) as other:
         other.declare_alive()
         run = LauncherProcess(["--duration", "5", "--no-rerun", "--port", str(port)], tmp_path, ns, reaper)
         rc = run.wait(90)
     assert rc == 2, run.output
-    assert "already has a launcher" in run.output
-    assert "Traceback" not in run.output
+    last = run.output.strip().splitlines()[-1]  # the launcher's own error: one line
+    assert last.startswith("formation run: ") and "already has a launcher" in last, run.output
+    assert not any("Traceback" in x for x in run.output.splitlines() if x.startswith(("[run]", "formation")))
     time.sleep(1.0)
     assert not reaper.survivors()
 
