@@ -47,6 +47,7 @@ log = logging.getLogger("formation.net.admission")
 SUMMARY_PERIOD_S = 5.0
 UNKNOWN_SENDER = "?"  # a message rejected before its envelope was read
 STAMPED = ("sensor", "cmd", "share", "clock")  # types that carry step and t_s
+OWNERS_KEPT = 4096  # (key, sender) pairs whose ownership is remembered
 
 
 def required_start_roles(scenario: Scenario) -> set[str]:
@@ -160,6 +161,7 @@ class Admission:
         # command of it; before the first one, tick 0 is the newest that can exist.
         self.known = 0 if self.owns_clock or self.follows_traffic else -self.control_steps
         self._known_lock = threading.Lock()
+        self._owners: dict[tuple[str, str], bool] = {}  # (key, sender) -> owns it
         self.t0_wall_s: float | None = None
 
     # ------------------------------------------------------------ the schedule's state
@@ -195,15 +197,16 @@ class Admission:
         """Raise WireError (with the sender) unless the decoded message on ``key`` can be true now."""
         sender = env.sender
         try:
-            wire_checks.check_sender(key, sender, self.leader_id)
+            owner = self._owners.get((key, sender))
+            if owner is None:
+                owner = self._owner(key, sender)
+            if not owner:
+                raise WireError(Reason.WRONG_SENDER, f"{sender!r} may not put on {key}")
             if msg_type in STAMPED:
                 robot = fields.get("robot")
                 if robot is not None and robot not in self.robot_ids:
                     raise WireError(Reason.WRONG_ROBOT, f"{key}: robot {robot} is not in the scenario")
                 wire_checks.check_robot(key, fields)
-                if robot == self.leader_id and msg_type in ("cmd", "share") and sender != "leader":
-                    # agent/<leader id> is no owner of the leader's keys (key_owner_ok lets it pass)
-                    raise WireError(Reason.WRONG_SENDER, f"{sender!r} may not put on {key}")
                 wire_checks.check_stamp(msg_type, fields, self.physics_hz, self.control_hz)
                 step = fields["step"]
                 wire_checks.check_not_future(step, self.latest_step())
@@ -216,6 +219,18 @@ class Admission:
         except WireError as exc:
             exc.sender = sender
             raise
+
+    def _owner(self, key: str, sender: str) -> bool:
+        """Whether ``sender`` owns ``key`` (:func:`wire_checks.key_owner_ok`, and no ``agent/<leader id>``
+        on the leader's keys, which that lets pass); remembered for the next message (bounded: a
+        flood of invented senders does not grow it)."""
+        owner = wire_checks.key_owner_ok(key, sender, self.leader_id)
+        parts = wire_checks.key_suffix(key).split("/")
+        if owner and parts[0] == "robot" and parts[1] == str(self.leader_id) and sender != "leader":
+            owner = False
+        if len(self._owners) < OWNERS_KEPT:
+            self._owners[(key, sender)] = owner
+        return owner
 
     def _check_start(self, fields: dict[str, Any]) -> None:
         wire_checks.check_start(fields, self.required_roles, self.now())

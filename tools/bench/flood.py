@@ -104,8 +104,8 @@ def _previous_receiver(bus: Any, expect: str, handler: Any) -> Any:
 
 
 def receive_costs(n: int = 20000) -> dict[str, tuple[float, float]]:
-    """(before, now): us per ``receive(payload, key)`` of each kind on an agent's sensor subscription,
-    with the previous receive path and with today's (admission included), best of 3 each."""
+    """(before, now): us of CPU per ``receive(payload, key)`` of each kind on an agent's sensor
+    subscription, with the previous receive path and with today's (admission included), best of 5."""
     from formation import scenario as scenario_mod
     from formation.net.admission import Admission
     from formation.net.bus import Bus, make_config
@@ -124,11 +124,11 @@ def receive_costs(n: int = 20000) -> dict[str, tuple[float, float]]:
             times = []
             for receive in (before, now):
                 best = float("inf")
-                for _ in range(5):
-                    t0 = time.perf_counter()
+                for _ in range(5):  # CPU time of this thread: the machine's other load is not counted
+                    t0 = time.thread_time()
                     for p in payloads:
                         receive(p, key)
-                    best = min(best, (time.perf_counter() - t0) / n)
+                    best = min(best, (time.thread_time() - t0) / n)
                 times.append(best * 1e6)
             out[kind] = (times[0], times[1])
         zenoh_cost = _zenoh_delivery_cost(bus, n)
