@@ -22,6 +22,7 @@ subscription received it) and hands each arrival to its agent's loop.
 
 from __future__ import annotations
 
+import logging
 import threading
 import time
 from collections import deque
@@ -34,6 +35,8 @@ from .control_loop import ControlCore, ControlLoop
 from .inbox import Arrival, Kind
 from .shell import ProcessShell
 from .wire import Envelope
+
+log = logging.getLogger("formation.net.agent_host")
 
 
 class HostInbox:
@@ -136,6 +139,8 @@ class AgentHost:
             self.run_lockstep()
         else:
             self.run_wall(start.t0_wall_s)
+        for loop in self.loops:  # one line per hosted agent, as a process of its own writes it
+            log.info("%s done: %d ticks (%s)", loop.role, loop.ticks_done, self.shell.stop_reason or "end of run")
         return 0
 
     def run_lockstep(self) -> None:
