@@ -226,7 +226,8 @@ class Admission:
         flood of invented senders does not grow it)."""
         owner = wire_checks.key_owner_ok(key, sender, self.leader_id)
         parts = wire_checks.key_suffix(key).split("/")
-        if owner and parts[0] == "robot" and parts[1] == str(self.leader_id) and sender != "leader":
+        leader_key = parts[0] == "robot" and parts[1:] in ([str(self.leader_id), "cmd"], [str(self.leader_id), "share"])
+        if owner and leader_key and sender != "leader":
             owner = False
         if len(self._owners) < OWNERS_KEPT:
             self._owners[(key, sender)] = owner

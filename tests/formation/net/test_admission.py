@@ -63,6 +63,8 @@ def test_only_the_owner_of_a_key_may_put_on_it(s):
     assert reason(agent, f"robot/{leader}/share", "share", "agent/2", share(leader, 0)) == "wrong_sender"
     assert reason(agent, "robot/2/share", "share", "agent/3", share(2, 0)) == "wrong_sender"
     assert reason(agent, "robot/1/sensor", "sensor", "plant", sensor(1, 0)) is None
+    assert reason(agent, f"robot/{leader}/sensor", "sensor", "plant", sensor(leader, 0)) is None
+    assert reason(agent, f"robot/{leader}/share", "share", "leader", share(leader, 0)) is None
     assert reason(agent, "robot/1/sensor", "sensor", "plant/1-2", sensor(1, 0)) is None
     assert reason(agent, "robot/1/sensor", "sensor", "plant/2", sensor(1, 0)) == "wrong_sender"
     assert reason(agent, "robot/1/sensor", "sensor", "agent/1", sensor(1, 0)) == "wrong_sender"
