@@ -87,6 +87,8 @@ class ControlLoop:
         self.clock_steps: deque[int] = deque()
         self.ticks_done = 0
         self.ticks_skipped = 0  # wall clock: a newer sample was already there
+        self.ticks_on_deadline = 0  # wall clock: ticks run at their deadline, on an older sample
+        self.off_grid = False  # wall clock: this robot's samples come off the sensor grid (a bridge's odometry)
         self.wrong_sender = 0
         self.ages: dict[int, deque[float]] = {j: deque(maxlen=100_000) for j in hears}
         self.compute_s: deque[float] = deque(maxlen=100_000)
@@ -125,6 +127,8 @@ class ControlLoop:
             if a.kind is Kind.SENSOR:
                 sample = wire.sensor_from(a.fields)
                 self.newest_sample_step = max(self.newest_sample_step, sample.step)
+                if sample.step % self.sched.sensor_steps:
+                    self.off_grid = True
                 if self.sched.is_tick(sample.step):
                     self.newest_tick_sample = max(self.newest_tick_sample, sample.step)
                 if feed:
@@ -242,9 +246,19 @@ class ControlLoop:
         log.warning("%s: run time over with %d of %d ticks done", self.role, self.k_next, self.sched.ticks)
         self.k_next = self.sched.ticks
 
+    @property
+    def _waits_for_tick_sample(self) -> bool:
+        """On-grid samples taken at every control instant (the emulator's): a tick waits for its own
+        sample, as in version 1. Running such a tick at its deadline on the previous sample, as the
+        contract allows, degraded the paper team on an overloaded machine (samples late by more than
+        half a period): the deadline serves off-grid samples and rates that are not aligned."""
+        return self.sched.samples_are_clock and not self.off_grid
+
     def wall_wake_s(self, now: float) -> float:
         """The wall instant (epoch s) by which this loop must look again even if nothing arrives: the
         deadline of the next tick (a sample arriving earlier wakes it anyway)."""
+        if self._waits_for_tick_sample:
+            return min(now + 0.1, self.end_wall_s)
         return min(self._deadline_s(self.k_next), self.end_wall_s)
 
     def _deadline_s(self, k: int) -> float:
@@ -260,9 +274,12 @@ class ControlLoop:
         sched = self.sched
         h = sched.control_period_s
         by_sample = sched.tick_of(self.newest_sample_step) if self.newest_sample_step >= 0 else -1
-        by_deadline = int((now - self.t0) / h - 0.5) if now >= self._deadline_s(self.k_next) else -1
+        late = now >= self._deadline_s(self.k_next) and not self._waits_for_tick_sample
+        by_deadline = int((now - self.t0) / h - 0.5) if late else -1
         k = min(max(by_sample, by_deadline), sched.ticks - 1)
         if k >= self.k_next:
+            if by_deadline > by_sample:
+                self.ticks_on_deadline += 1  # no sample of the tick yet: it ran on an older one
             self.ticks_skipped += k - self.k_next
             self._run_step(k, sched.tick_step(k))
             self.k_next = k + 1
@@ -286,6 +303,7 @@ class ControlLoop:
             "clock": self.shell.clock,
             "ticks_done": self.ticks_done,
             "ticks_skipped": self.ticks_skipped,
+            "ticks_on_deadline": self.ticks_on_deadline,
             "wrong_sender": self.wrong_sender,
             "compute_us_p50": us(self.compute_s, 50),
             "compute_us_p99": us(self.compute_s, 99),
