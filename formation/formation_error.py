@@ -26,15 +26,26 @@ def local_formation_error(
 
     ``leader`` is (z_n, v_n) when follower i is pinned (b_i = 1), else None.
     """
-    e = np.zeros(2)
-    edot = np.zeros(2)
+    # per axis on Python floats: the same sums in the same order, without ~1 us per numpy call
+    zx, zy = z_i.tolist()
+    vx, vy = v_i.tolist()
+    fx, fy = f_i.tolist()
+    ex = ey = edx = edy = 0.0
     for z_j, v_j, f_j in neighbours:
-        e += (z_i - f_i) - (z_j - f_j)
-        edot += v_i - v_j
+        zjx, zjy = z_j.tolist()
+        vjx, vjy = v_j.tolist()
+        fjx, fjy = f_j.tolist()
+        ex += (zx - fx) - (zjx - fjx)
+        ey += (zy - fy) - (zjy - fjy)
+        edx += vx - vjx
+        edy += vy - vjy
     if leader is not None:
-        e += z_i - leader[0] - f_i
-        edot += v_i - leader[1]
-    return e, edot
+        (znx, zny), (vnx, vny) = leader[0].tolist(), leader[1].tolist()
+        ex += zx - znx - fx
+        ey += zy - zny - fy
+        edx += vx - vnx
+        edy += vy - vny
+    return np.array((ex, ey)), np.array((edx, edy))
 
 
 class FormationGeometry:

@@ -2,8 +2,9 @@
 
 State vector (5 floats): ``x_m, y_m`` (head point, a distance ``d`` ahead of the axle centre),
 ``theta_rad`` (heading, counter-clockwise from the world x axis), ``v_mps`` (forward speed of
-the axle centre), ``omega_radps`` (yaw rate). Inputs: wheel torques ``(tau_right, tau_left)`` (index 0 the right wheel) in
-N m. Disturbance ``Delta = (Dx, Dy, Dtheta)`` enters eq. (6) as a generalised force (N, N, N m).
+the axle centre), ``omega_radps`` (yaw rate). Inputs: wheel torques ``(tau_right, tau_left)``
+(index 0 the right wheel) in N m. Disturbance ``Delta = (Dx, Dy, Dtheta)`` enters eq. (6) as a
+generalised force (N, N, N m).
 
 Reduced dynamics (eq. 8): ``[v', omega'] = Mbar^-1 (Bbar tau - J^T Delta)`` with
 ``Mbar = diag(m, I - m d^2)`` and ``Bbar = (1/r) [[1, 1], [R, -R]]`` (``Vbar = 0``).
@@ -93,9 +94,7 @@ class RobotParams:
             value = getattr(self, key)
             require(value > 0.0, where, key, value, "must be > 0 (inf: no limit)")
         tau = self.speed_loop_time_constant_s
-        require(
-            tau >= 0.0 and math.isfinite(tau), where, "speed_loop_time_constant_s", tau, "must be >= 0 and finite"
-        )
+        require(tau >= 0.0 and math.isfinite(tau), where, "speed_loop_time_constant_s", tau, "must be >= 0 and finite")
 
 
 @dataclass(frozen=True)
@@ -147,12 +146,22 @@ Params = RobotParams | ParamArrays
 def head_velocity(state: np.ndarray, d: float | np.ndarray) -> np.ndarray:
     """Head-point velocity (m/s), eq. (9): H(theta) [v, omega]. ``state`` is (5,) or (n, 5)."""
     if state.ndim == 1:  # one robot: scalar math is several times faster than numpy on 2 numbers
-        c, s = math.cos(state[2]), math.sin(state[2])
-        v, w = float(state[3]), float(state[4])
-        return np.array([c * v - d * s * w, s * v + d * c * w])
+        _x, _y, theta, v, w = _floats(state)
+        return np.array(head_velocity_scalar(theta, v, w, d))
     c, s = np.cos(state[..., 2]), np.sin(state[..., 2])
     v, w = state[..., 3], state[..., 4]
     return np.stack([c * v - d * s * w, s * v + d * c * w], axis=-1)
+
+
+def _floats(state: np.ndarray) -> list[float]:
+    """One robot's state as Python floats (arithmetic on numpy scalars is several times slower)."""
+    return state.tolist() if isinstance(state, np.ndarray) else [float(x) for x in state]
+
+
+def head_velocity_scalar(theta: float, v: float, w: float, d: float) -> tuple[float, float]:
+    """:func:`head_velocity` of one robot on Python floats (m/s)."""
+    c, s = math.cos(theta), math.sin(theta)
+    return c * v - d * s * w, s * v + d * c * w
 
 
 def derivative(state: np.ndarray, tau: np.ndarray, delta: np.ndarray, p: Params) -> np.ndarray:
@@ -184,6 +193,53 @@ def rk4_step(state: np.ndarray, tau: np.ndarray, delta: np.ndarray, p: Params, h
     return state + (h / 6.0) * (k1 + 2.0 * (k2 + k3) + k4)
 
 
+def _rates(
+    theta: float, v: float, w: float, push: float, turn: float, dist: tuple[float, float, float], p: tuple
+) -> tuple[float, float, float, float, float]:
+    """:func:`derivative` of one robot on Python floats (``push``, ``turn``: the torque terms, ``p``:
+    :func:`scalar_params`). The same operations in the same order as the array version, so the
+    results are the same to the bit (IEEE arithmetic; math.sin/cos agree with numpy's here)."""
+    d, m, yaw = p[0], p[3], p[4]
+    dx, dy, dz = dist
+    c, s = math.cos(theta), math.sin(theta)
+    force = push - (c * dx + s * dy)
+    moment = turn - (d * (c * dy - s * dx) + dz)
+    return c * v - d * s * w, s * v + d * c * w, w, force / m, moment / yaw
+
+
+def scalar_params(p: RobotParams) -> tuple[float, float, float, float, float]:
+    """(d, r, R, m, I - m d^2) of one robot, the constants :func:`rk4_step_scalar` reads."""
+    return p.head_offset_m, p.wheel_radius_m, p.half_width_m, p.mass_kg, p.yaw_inertia
+
+
+def rk4_step_scalar(
+    state: list[float], tau: list[float], dist: list[float], p: tuple[float, ...], h: float
+) -> list[float]:
+    """:func:`rk4_step` of one robot on Python floats (``p``: :func:`scalar_params`), bit-identical to it.
+
+    For a few robots this is several times cheaper than the array version, whose cost is one numpy
+    call (~1 us) per operation whatever the number of robots. The derivative does not depend on the
+    position, so the intermediate stages carry (theta, v, omega) only.
+    """
+    x, y, th, v, w = state
+    r, big_r = p[1], p[2]
+    push = (tau[0] + tau[1]) / r
+    turn = big_r * (tau[0] - tau[1]) / r
+    half = 0.5 * h
+    k1 = _rates(th, v, w, push, turn, dist, p)
+    k2 = _rates(th + half * k1[2], v + half * k1[3], w + half * k1[4], push, turn, dist, p)
+    k3 = _rates(th + half * k2[2], v + half * k2[3], w + half * k2[4], push, turn, dist, p)
+    k4 = _rates(th + h * k3[2], v + h * k3[3], w + h * k3[4], push, turn, dist, p)
+    sixth = h / 6.0
+    return [
+        x + sixth * (k1[0] + 2.0 * (k2[0] + k3[0]) + k4[0]),
+        y + sixth * (k1[1] + 2.0 * (k2[1] + k3[1]) + k4[1]),
+        th + sixth * (k1[2] + 2.0 * (k2[2] + k3[2]) + k4[2]),
+        v + sixth * (k1[3] + 2.0 * (k2[3] + k3[3]) + k4[3]),
+        w + sixth * (k1[4] + 2.0 * (k2[4] + k3[4]) + k4[4]),
+    ]
+
+
 def _sigma(state: np.ndarray, d: float | np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
     """cos, sin and the velocity-product terms sigma_1, sigma_2 of eq. (11)."""
     c, s = np.cos(state[..., 2]), np.sin(state[..., 2])
@@ -206,14 +262,19 @@ def torques_for_acceleration(state: np.ndarray, u: np.ndarray, p: RobotParams) -
     ``a_v = cos w1 + sin w2``, ``a_w = (-sin w1 + cos w2) / d`` and
     ``tau_r,l = (r/2) [m a_v +- (I - m d^2) a_w / R]`` (index 0 the right wheel).
     """
-    c, s = math.cos(state[2]), math.sin(state[2])
-    v, w = float(state[3]), float(state[4])
+    _x, _y, theta, v, w = _floats(state)
+    return np.array(torques_scalar(theta, v, w, float(u[0]), float(u[1]), p))
+
+
+def torques_scalar(theta: float, v: float, w: float, u_x: float, u_y: float, p: RobotParams) -> tuple[float, float]:
+    """:func:`torques_for_acceleration` on Python floats: (tau_right, tau_left) in N m."""
+    c, s = math.cos(theta), math.sin(theta)
     d = p.head_offset_m
-    w1 = u[0] - (-v * w * s - d * w * w * c)
-    w2 = u[1] - (v * w * c - d * w * w * s)
+    w1 = u_x - (-v * w * s - d * w * w * c)
+    w2 = u_y - (v * w * c - d * w * w * s)
     a_v = c * w1 + s * w2
     a_w = (c * w2 - s * w1) / d
     common = p.mass_kg * a_v
     diff = p.yaw_inertia * a_w / p.half_width_m
     half_r = 0.5 * p.wheel_radius_m
-    return np.array([half_r * (common + diff), half_r * (common - diff)])
+    return half_r * (common + diff), half_r * (common - diff)

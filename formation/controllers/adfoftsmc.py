@@ -27,7 +27,8 @@ import numpy as np
 
 from ..config import require
 from ..fractional import MEMORIES, CaputoL1, GrunwaldLetnikov
-from .base import FormationLaw, LawOutput, boundary_layer, terminal
+from ..scalar import as_floats, clip, maximum, sign
+from .base import FormationLaw, LawOutput, boundary_layer, terminal_scalar
 
 
 @dataclass(frozen=True)
@@ -162,24 +163,34 @@ class Adfoftsmc(FormationLaw):
                 self._new_memory()
                 self.memory_restarts += 1
 
-    def _switch(self, s: np.ndarray) -> np.ndarray:
+    def _switch(self, s: float) -> float:
         if self.gains.switching == "sign":
-            return np.sign(s)
-        return np.minimum(np.maximum(s / self.phi, -1.0), 1.0)
+            return sign(s)
+        return clip(s / self.phi, -1.0, 1.0)
 
     def step(self, e, edot, coupling, neighbour_abs_s):
+        # Per axis on Python floats (see base.as_floats), the same operations in the same order as
+        # the vector formulas of the module docstring; the fractional operators stay on arrays.
         g = self.gains
         self._check_inputs()
-        term, slope = terminal(e, g.power, g.terminal_patch)
-        d_a_e = edot if self.integer_order else self._caputo.step(e)
-        s = d_a_e + g.alpha1 * e + g.alpha2 * term
-        w = (g.alpha1 + g.alpha2 * slope) * edot + g.k_s * s + (self.rho + g.eta) * self._switch(s)
-        w_frac = w if self.integer_order else self._rl.step(w)
-        u = (coupling - w_frac) / self.kappa
-        rho_now = self.rho.copy()
-        self._adapt(s, neighbour_abs_s)
+        e0, e1 = as_floats(e)
+        ed0, ed1 = as_floats(edot)
+        term0, slope0 = terminal_scalar(e0, g.power, g.terminal_patch)
+        term1, slope1 = terminal_scalar(e1, g.power, g.terminal_patch)
+        da0, da1 = (ed0, ed1) if self.integer_order else self._caputo.step(e).tolist()
+        a1, a2 = g.alpha1, g.alpha2
+        s0 = da0 + a1 * e0 + a2 * term0
+        s1 = da1 + a1 * e1 + a2 * term1
+        rho_now = self.rho
+        rho0, rho1 = as_floats(rho_now)
+        w0 = (a1 + a2 * slope0) * ed0 + g.k_s * s0 + (rho0 + g.eta) * self._switch(s0)
+        w1 = (a1 + a2 * slope1) * ed1 + g.k_s * s1 + (rho1 + g.eta) * self._switch(s1)
+        wf0, wf1 = (w0, w1) if self.integer_order else self._rl.step((w0, w1)).tolist()
+        c0, c1 = as_floats(coupling)
+        u = np.array(((c0 - wf0) / self.kappa, (c1 - wf1) / self.kappa))
+        self._adapt(s0, s1, rho0, rho1, neighbour_abs_s)  # a new self.rho: rho_now is not changed
         self._last = (u, rho_now)  # for actuator_limited
-        return LawOutput(u=u, u_shared=u, S=s, rho=rho_now)
+        return LawOutput(u=u, u_shared=u, S=np.array((s0, s1)), rho=rho_now)
 
     def actuator_limited(self, u_applied: np.ndarray) -> None:
         """Anti-windup while the actuator is saturated (no effect on a step that was not cut).
@@ -201,12 +212,15 @@ class Adfoftsmc(FormationLaw):
             delta_w = -self.kappa * (np.asarray(u_applied) - u) * self.h ** (1.0 - self.gains.order)
             self._rl.amend_newest(delta_w)
 
-    def _adapt(self, s: np.ndarray, neighbour_abs_s: np.ndarray) -> None:
-        g = self.gains
+    def _adapt(self, s0: float, s1: float, rho0: float, rho1: float, neighbour_abs_s: np.ndarray) -> None:
+        g, h = self.gains, self.h
         if g.adaptation == "paper":
             # eq. (28) per agent: 2 gamma [kappa_i |S_i| - sum_j a_ij |S_j|]; unbounded, may go negative
-            self.rho = self.rho + self.h * 2.0 * g.gamma * (self.kappa * np.abs(s) - neighbour_abs_s)
+            n0, n1 = as_floats(neighbour_abs_s)
+            rate = h * 2.0 * g.gamma
+            self.rho = np.array((rho0 + rate * (self.kappa * abs(s0) - n0), rho1 + rate * (self.kappa * abs(s1) - n1)))
             return
-        drive = np.maximum(np.abs(s) - self.eps, 0.0) - g.leakage * self.rho
-        self.rho = np.minimum(np.maximum(self.rho + self.h * g.gamma * drive, 0.0), g.rho_max)
-
+        rate, eps = h * g.gamma, self.eps
+        drive0 = maximum(abs(s0) - eps, 0.0) - g.leakage * rho0
+        drive1 = maximum(abs(s1) - eps, 0.0) - g.leakage * rho1
+        self.rho = np.array((clip(rho0 + rate * drive0, 0.0, g.rho_max), clip(rho1 + rate * drive1, 0.0, g.rho_max)))

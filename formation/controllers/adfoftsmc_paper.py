@@ -18,8 +18,9 @@ from dataclasses import dataclass
 import numpy as np
 
 from ..fractional import CaputoL1
+from ..scalar import as_floats, sign
 from .adfoftsmc import SurfaceGains
-from .base import FormationLaw, LawOutput, terminal
+from .base import FormationLaw, LawOutput, terminal_scalar
 
 
 @dataclass(frozen=True)
@@ -56,13 +57,24 @@ class AdfoftsmcPaper(FormationLaw):
                 self.memory_restarts += 1
 
     def step(self, e, edot, coupling, neighbour_abs_s):
+        # per axis on Python floats, the same operations in the same order as the formulas above
         g = self.gains
         self._check_inputs()
-        term, slope = terminal(e, g.power, g.terminal_patch)
-        d_a_e = edot if self._caputo is None else self._caputo.step(e)
-        s = d_a_e + g.alpha1 * e + g.alpha2 * term
-        u_eq = (coupling - (g.alpha1 + g.alpha2 * slope) * edot) / self.kappa
-        u = u_eq - self.rho * np.sign(s)
-        rho_now = self.rho.copy()
-        self.rho = self.rho + self.h * 2.0 * g.gamma * (self.kappa * np.abs(s) - neighbour_abs_s)
-        return LawOutput(u=u, u_shared=u_eq, S=s, rho=rho_now)
+        e0, e1 = as_floats(e)
+        ed0, ed1 = as_floats(edot)
+        term0, slope0 = terminal_scalar(e0, g.power, g.terminal_patch)
+        term1, slope1 = terminal_scalar(e1, g.power, g.terminal_patch)
+        da0, da1 = (ed0, ed1) if self._caputo is None else self._caputo.step(e).tolist()
+        a1, a2, kappa = g.alpha1, g.alpha2, self.kappa
+        s0 = da0 + a1 * e0 + a2 * term0
+        s1 = da1 + a1 * e1 + a2 * term1
+        c0, c1 = as_floats(coupling)
+        ueq0 = (c0 - (a1 + a2 * slope0) * ed0) / kappa
+        ueq1 = (c1 - (a1 + a2 * slope1) * ed1) / kappa
+        rho_now = self.rho
+        rho0, rho1 = as_floats(rho_now)
+        n0, n1 = as_floats(neighbour_abs_s)
+        rate = self.h * 2.0 * g.gamma
+        self.rho = np.array((rho0 + rate * (kappa * abs(s0) - n0), rho1 + rate * (kappa * abs(s1) - n1)))
+        u = np.array((ueq0 - rho0 * sign(s0), ueq1 - rho1 * sign(s1)))
+        return LawOutput(u=u, u_shared=np.array((ueq0, ueq1)), S=np.array((s0, s1)), rho=rho_now)

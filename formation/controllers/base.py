@@ -15,6 +15,8 @@ from typing import Any
 
 import numpy as np
 
+from ..scalar import as_floats
+
 
 @dataclass
 class LawOutput:
@@ -60,20 +62,18 @@ def terminal(e: np.ndarray, power: float, patch: float) -> tuple[np.ndarray, np.
     up. Inside the patch the term is ``l1 e + l2 sig^2(e)`` with ``l1 = (2-b) eps^(b-1)`` and
     ``l2 = (b-1) eps^(b-2)``, which matches value and slope at |e| = eps.
     """
-    value = np.empty(2)
-    slope = np.empty(2)
-    for k in range(2):  # two axes: plain floats beat numpy's per-call overhead here
-        x = float(e[k])
-        a = abs(x)
-        if a < patch:
-            l1 = (2.0 - power) * patch ** (power - 1.0)
-            l2 = (power - 1.0) * patch ** (power - 2.0)
-            value[k] = l1 * x + l2 * a * x
-            slope[k] = l1 + 2.0 * l2 * a
-        else:
-            value[k] = math.copysign(a**power, x)
-            slope[k] = power * a ** (power - 1.0)
-    return value, slope
+    (v0, s0), (v1, s1) = (terminal_scalar(x, power, patch) for x in as_floats(e))
+    return np.array((v0, v1)), np.array((s0, s1))
+
+
+def terminal_scalar(x: float, power: float, patch: float) -> tuple[float, float]:
+    """:func:`terminal` of one axis on a Python float: (value, slope)."""
+    a = abs(x)
+    if a < patch:
+        l1 = (2.0 - power) * patch ** (power - 1.0)
+        l2 = (power - 1.0) * patch ** (power - 2.0)
+        return l1 * x + l2 * a * x, l1 + 2.0 * l2 * a
+    return math.copysign(a**power, x), power * a ** (power - 1.0)
 
 
 def boundary_layer(rho_max: float, eta: float, k_s: float, h: float) -> float:

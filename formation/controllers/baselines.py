@@ -17,6 +17,7 @@ from dataclasses import dataclass
 import numpy as np
 
 from ..config import require
+from ..scalar import as_floats, sign
 from .base import FormationLaw, LawOutput
 
 _ZERO = np.zeros(2)
@@ -36,7 +37,10 @@ class Soca(FormationLaw):
     name = "soca"
 
     def step(self, e, edot, coupling, neighbour_abs_s):
-        u = (coupling - self.gains.k_p * e - self.gains.k_v * edot) / self.kappa
+        # per axis on Python floats (the same operations in the same order as the formula above)
+        k_p, k_v, kappa = self.gains.k_p, self.gains.k_v, self.kappa
+        (e0, e1), (ed0, ed1), (c0, c1) = as_floats(e), as_floats(edot), as_floats(coupling)
+        u = np.array(((c0 - k_p * e0 - k_v * ed0) / kappa, (c1 - k_p * e1 - k_v * ed1) / kappa))
         return LawOutput(u=u, u_shared=u, S=_ZERO, rho=_ZERO)
 
 
@@ -54,7 +58,8 @@ class Dsmc(FormationLaw):
     name = "dsmc"
 
     def step(self, e, edot, coupling, neighbour_abs_s):
-        g = self.gains
-        s = edot + g.lam * e
-        u = (coupling - g.lam * edot - g.k * np.sign(s)) / self.kappa
-        return LawOutput(u=u, u_shared=u, S=s, rho=_ZERO)
+        lam, k, kappa = self.gains.lam, self.gains.k, self.kappa
+        (e0, e1), (ed0, ed1), (c0, c1) = as_floats(e), as_floats(edot), as_floats(coupling)
+        s0, s1 = ed0 + lam * e0, ed1 + lam * e1
+        u = np.array(((c0 - lam * ed0 - k * sign(s0)) / kappa, (c1 - lam * ed1 - k * sign(s1)) / kappa))
+        return LawOutput(u=u, u_shared=u, S=np.array((s0, s1)), rho=_ZERO)

@@ -9,19 +9,18 @@ Either way the result says which head acceleration the robot really gets, so the
 from __future__ import annotations
 
 import math
-from dataclasses import dataclass
+from typing import NamedTuple
 
 import numpy as np
 
 from ..messages import WheelCommand
-from ..robot import RobotParams, head_acceleration, torques_for_acceleration
+from ..robot import RobotParams, head_acceleration, torques_scalar
 from ..velocity_command import velocity_command
 
 _NO_DISTURBANCE = np.zeros(3)
 
 
-@dataclass(frozen=True)
-class Actuation:
+class Actuation(NamedTuple):  # immutable, and several times cheaper to make than a frozen dataclass
     command: WheelCommand
     u_applied: np.ndarray  # head acceleration the command produces (nominal model), m/s^2
     limited: tuple[str, ...]  # the limits that cut u ("torque", or velocity_command.LIMIT_NAMES)
@@ -35,9 +34,12 @@ def actuate(
         vc = velocity_command(state, u, params, h)
         cmd = WheelCommand(robot, step, now_s, np.zeros(2), "velocity", (vc.v_mps, vc.omega_radps))
         return Actuation(cmd, vc.u_applied, vc.limited)
-    tau = torques_for_acceleration(state, u, params)
+    _x, _y, theta, v, w = state.tolist()
+    u_x, u_y = u.tolist()
+    tau_r, tau_l = torques_scalar(theta, v, w, u_x, u_y, params)  # floats: numpy costs ~1 us a call
+    tau = np.array((tau_r, tau_l))
     limit = params.max_torque_Nm
-    if limit < math.inf and (np.abs(tau) > limit).any():
+    if limit < math.inf and (abs(tau_r) > limit or abs(tau_l) > limit):
         tau = np.minimum(np.maximum(tau, -limit), limit)
         applied = head_acceleration(state, tau, _NO_DISTURBANCE, params)
         return Actuation(WheelCommand(robot, step, now_s, tau), applied, ("torque",))

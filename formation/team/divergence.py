@@ -67,7 +67,12 @@ def check_step(res: ControlStep, role: str) -> None:
 
 def check_state(state: np.ndarray) -> bool:
     """True when a robot's state (x, y, theta, v, omega) is finite and within the wire's ranges."""
-    x, y, _theta, v, w = (float(s) for s in state)
-    if not all(math.isfinite(float(s)) for s in state):
-        return False
-    return abs(x) <= POS_M and abs(y) <= POS_M and abs(v) <= SPEED_MPS and abs(w) <= YAW_RATE_RADPS
+    x, y, theta, v, w = state.tolist() if isinstance(state, np.ndarray) else (float(s) for s in state)
+    # the ranges are finite, so a NaN or an infinite x, y, v or w fails its comparison; theta has none
+    return (
+        math.isfinite(theta)
+        and abs(x) <= POS_M
+        and abs(y) <= POS_M
+        and abs(v) <= SPEED_MPS
+        and abs(w) <= YAW_RATE_RADPS
+    )

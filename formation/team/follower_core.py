@@ -106,16 +106,22 @@ class FollowerCore(Receiver):
         self.started = True
         nbrs = []
         lead = None
-        coupling = np.zeros(2)
-        abs_s = np.zeros(2)
+        # sums per axis on Python floats (the same additions in the same order as on 2-vectors)
+        cx = cy = sx = sy = 0.0
         for j, (share, age) in usable.items():
             zj, vj = self._view(share, age)
-            coupling += share.u
+            ux, uy = share.u.tolist()
+            cx += ux
+            cy += uy
             if j == self.leader:
                 lead = (zj, vj)
             else:
                 nbrs.append((zj, vj, self.neighbour_offsets[j]))
-                abs_s += np.abs(share.S)
+                s_x, s_y = share.S.tolist()
+                sx += abs(s_x)
+                sy += abs(s_y)
+        coupling = np.array((cx, cy))
+        abs_s = np.array((sx, sy))
         e, edot = local_formation_error(z, v, self.offset, nbrs, lead)
         self.law.kappa = float(len(usable))  # kappa_i = d_i + b_i over the inputs actually used
         out = self.law.step(e, edot, coupling, abs_s)

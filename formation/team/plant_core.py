@@ -22,7 +22,8 @@ import numpy as np
 
 from ..faults import FaultInjector
 from ..messages import SensorSample, WheelCommand
-from ..robot import ParamArrays, head_velocity, rk4_step, torques_for_acceleration
+from ..robot import ParamArrays, head_velocity, rk4_step, rk4_step_scalar, scalar_params, torques_for_acceleration
+from ..scalar import clip
 from ..scenario import Scenario
 from ..velocity_command import clip_setpoint, lag_increment, rim_limited
 from .common import EVENTS_KEPT, SIZE_BYTES, add_event
@@ -31,6 +32,9 @@ from .divergence import check_state
 # (unused since the velocity mode models the base's speed loop: RobotParams.speed_loop_time_constant_s)
 VELOCITY_LOOP_GAIN = 50.0
 _DISTURBANCE_BLOCK = 1024  # physics steps of disturbance drawn at once (per robot)
+# Up to this many robots the physics runs on Python floats, robot by robot (rk4_step_scalar, ~2 us
+# per robot); beyond, on arrays (rk4_step, ~50 us whatever the number). Both give the same bits.
+SCALAR_PHYSICS_MAX_ROBOTS = 24
 BRAKE_GAIN_PER_S = 50.0  # braking: u = -gain * v_head (capped at brake_decel_mps2), at the physics rate
 AT_REST_MPS = 0.01  # head speed below which a braking robot counts as at rest (for the reports)
 
@@ -61,7 +65,10 @@ class PlantCore:
         self._bounds = np.array([p.disturbance_bound for p in params])
         self._rngs = [np.random.default_rng([scenario.seed, r]) for r in self.robots]
         self._block = np.zeros((0, len(self.robots), 3))
+        self._block_rows: list = []  # the same block as nested lists of floats (the scalar physics)
         self._block_pos = 0
+        self._scalar_params = [scalar_params(p) for p in params]
+        self._scalar_physics = len(self.robots) <= SCALAR_PHYSICS_MAX_ROBOTS
         self.step = 0
         self._row = {r: k for k, r in enumerate(self.robots)}
         self._velocity_targets: dict[int, tuple[float, float]] = {}  # row -> (v_mps, omega_radps)
@@ -87,6 +94,8 @@ class PlantCore:
         for k, (rng, b) in enumerate(zip(self._rngs, self._bounds)):
             block[:, k, :] = rng.uniform(-b, b, size=(_DISTURBANCE_BLOCK, 3))
         self._block, self._block_pos = block, 0
+        if self._scalar_physics:
+            self._block_rows = block.tolist()
 
     # ------------------------------------------------------------ commands
     def receive_command(self, cmd: WheelCommand) -> None:
@@ -130,10 +139,11 @@ class PlantCore:
         """Hold ``tau`` (N m) on ``robot`` from now on, saturated at its limit; returns what is applied."""
         k = self._row[robot]
         self._velocity_targets.pop(k, None)
-        limit = self.params.max_torque_Nm[k]
-        applied = np.array(tau, dtype=float)
-        if limit < np.inf:
-            applied = np.minimum(np.maximum(applied, -limit), limit)
+        limit = float(self.params.max_torque_Nm[k])
+        tau_r, tau_l = (float(t) for t in tau)  # Python floats: numpy costs ~1 us per call on 2 numbers
+        if limit < math.inf:
+            tau_r, tau_l = clip(tau_r, -limit, limit), clip(tau_l, -limit, limit)
+        applied = np.array((tau_r, tau_l))
         self.tau[k] = applied
         return applied
 
@@ -255,9 +265,18 @@ class PlantCore:
                 self._braking_torques()
             if self._block_pos == self._block.shape[0]:
                 self._refill()
-            delta = self._block[self._block_pos]
+            if self._scalar_physics:
+                delta = self._block_rows[self._block_pos]
+                taus = self.tau.tolist()
+                self.states = np.array(
+                    [
+                        rk4_step_scalar(row, taus[k], delta[k], self._scalar_params[k], self.h)
+                        for k, row in enumerate(self.states.tolist())
+                    ]
+                )
+            else:
+                self.states = rk4_step(self.states, self.tau, self._block[self._block_pos], self.params, self.h)
             self._block_pos += 1
-            self.states = rk4_step(self.states, self.tau, delta, self.params, self.h)
             self.step += 1
             if self.halted is not None and self.at_rest_s is None and self.step % 10 == 0 and self.at_rest():
                 self.at_rest_s = self.t_s

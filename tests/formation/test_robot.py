@@ -16,6 +16,8 @@ from formation.robot import (
     head_acceleration,
     head_velocity,
     rk4_step,
+    rk4_step_scalar,
+    scalar_params,
     torques_for_acceleration,
 )
 
@@ -150,6 +152,24 @@ def test_batched_rk4_and_head_velocity_equal_per_robot_calls():
     for k, p in enumerate(params):
         np.testing.assert_allclose(batch[k], rk4_step(states[k], tau[k], delta[k], p, 1e-3), rtol=1e-13, atol=1e-15)
         np.testing.assert_allclose(vel[k], head_velocity(states[k], p.head_offset_m), rtol=1e-14, atol=1e-15)
+
+
+def test_scalar_rk4_equals_the_array_version_to_rounding():
+    # The plant integrates small teams with rk4_step_scalar and large ones with rk4_step: the same
+    # operations in the same order, so only the platform's sin/cos could make them differ (by an ulp).
+    rng = np.random.default_rng(16)
+    params = _stacked_params()
+    arrays = ParamArrays.stack(params)
+    for _ in range(200):
+        states = np.array([random_state(rng) for _ in params])
+        tau = rng.uniform(-0.1, 0.1, size=(len(params), 2))
+        delta = rng.uniform(-0.025, 0.025, size=(len(params), 3))
+        batch = rk4_step(states, tau, delta, arrays, 1e-3)
+        rows = [
+            rk4_step_scalar(states[k].tolist(), tau[k].tolist(), delta[k].tolist(), scalar_params(p), 1e-3)
+            for k, p in enumerate(params)
+        ]
+        np.testing.assert_allclose(np.array(rows), batch, rtol=1e-15, atol=1e-17)
 
 
 def test_yaw_inertia_is_i_minus_m_d_squared():
