@@ -375,9 +375,7 @@ def bench_flood(duration_s: float | None = None) -> None:
                 absorbed = r["rate"]
             else:
                 broken = True  # absorbed: the highest rate below the first that was not
-        print(
-            f"  {path}: absorbed {absorbed} msg/s (loop p99 within {P99_MARGIN_MS:g} ms of unflooded, as few skips)"
-        )
+        print(f"  {path}: absorbed {absorbed} msg/s (loop p99 within {P99_MARGIN_MS:g} ms of unflooded, as few skips)")
 
 
 if __name__ == "__main__":
