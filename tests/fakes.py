@@ -55,6 +55,7 @@ class FakeShell:
         self.bus = FakeBus()
         self.bus.admission = Admission(scenario, clock, role)  # the loops tell it the schedule's state
         self.stop_reason: str | None = None
+        self.launcher_lost: str | None = None  # as the real shell: why the launcher is gone (None: it is not)
 
     @property
     def stopping(self) -> bool:
