@@ -119,13 +119,15 @@ class _ExponentialTail:
     """
 
     def __init__(self, s: np.ndarray, beta: np.ndarray, n0: int, channels: int):
-        self._r = np.exp(-s)
+        # one row per channel: an in-place product of equal shapes costs a quarter of a broadcast one
+        self._r = np.tile(np.exp(-s), (channels, 1))
         self._coef = beta * np.exp(-n0 * s)  # beta_l r_l^n0
         self._modes = np.zeros((channels, s.shape[0]))
 
     def push(self, leaving: np.ndarray) -> None:
+        """``leaving``: the sample that leaves the window, shape (channels, 1) (a column view)."""
         self._modes *= self._r
-        self._modes += leaving[:, None]
+        self._modes += leaving
 
     def value(self) -> np.ndarray:
         return self._modes @ self._coef
@@ -144,7 +146,8 @@ class _BoundedHistory:
     def push(self, x: np.ndarray) -> None:
         n0 = self._n0
         if self.count == n0:
-            self.tail.push(self._buf[:, self._head + n0 - 1].copy())  # the oldest leaves the window
+            oldest = self._head + n0 - 1  # the oldest leaves the window (a view: it is read at once)
+            self.tail.push(self._buf[:, oldest : oldest + 1])
         else:
             self.count += 1
         if self._head == 0:  # move the newest n0 - 1 samples to the end, keep writing in front
@@ -189,7 +192,8 @@ class _WeightedSum:
         hist = self._history.newest_first()
         n = hist.shape[1]
         if self._bounded:
-            return hist @ self._c[:n] + self._history.tail.value()
+            weights = self._c if n == LOCAL_SAMPLES else self._c[:n]
+            return hist @ weights + self._history.tail.value()
         self._c = _grow(self._c, n, self._weights)
         return hist @ self._c[:n]
 
@@ -260,10 +264,10 @@ class CaputoL1:
 
     def step(self, x: np.ndarray | float) -> np.ndarray:
         """Push the sample at the current instant; return D^a at that instant (shape (channels,))."""
-        x = np.asarray(x, dtype=float)
+        x = np.array(x, dtype=float)  # a copy, kept as the previous sample
         if self._last is None:
-            self._last = x.copy()
+            self._last = x
             return self._zero.copy()
         diff = x - self._last
-        self._last = x.copy()
+        self._last = x
         return self._scale * self._sum.push(diff)

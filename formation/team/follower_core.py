@@ -11,7 +11,7 @@ import numpy as np
 from ..controllers import make_law
 from ..formation_error import local_formation_error
 from ..messages import NO_PATH, SensorSample, SharedState
-from ..robot import head_velocity
+from ..robot import head_velocity_scalar
 from ..scenario import Scenario
 from .actuation import actuate, rest_command
 from .common import EVENTS_KEPT, add_event
@@ -94,8 +94,9 @@ class FollowerCore(Receiver):
             idle.command = rest_command(self.robot, step, now, self.command_mode)
             return idle
         state = sample.state
-        z = state[:2].copy()
-        v = head_velocity(state, self.params.head_offset_m)
+        x, y, theta, speed, yaw_rate = state.tolist()  # floats: numpy costs ~1 us per call on 2 numbers
+        z = np.array((x, y))
+        v = np.array(head_velocity_scalar(theta, speed, yaw_rate, self.params.head_offset_m))
         usable = self._usable(now)
         hops = [share.hops for share, _ in usable.values() if share.hops >= 0]
         if not hops:
@@ -108,8 +109,9 @@ class FollowerCore(Receiver):
         lead = None
         # sums per axis on Python floats (the same additions in the same order as on 2-vectors)
         cx = cy = sx = sy = 0.0
+        extrapolate = self.settings.stale_policy == "extrapolate"
         for j, (share, age) in usable.items():
-            zj, vj = self._view(share, age)
+            zj, vj = self._view(share, age) if extrapolate else (share.z, share.vel)
             ux, uy = share.u.tolist()
             cx += ux
             cy += uy

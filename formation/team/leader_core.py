@@ -9,7 +9,7 @@ import numpy as np
 
 from ..messages import SharedState
 from ..reference import leader_acceleration
-from ..robot import head_velocity
+from ..robot import head_velocity_scalar
 from ..scenario import Scenario
 from .actuation import actuate, rest_command
 from .control_step import ControlStep, idle_step
@@ -39,8 +39,9 @@ class LeaderCore(Receiver):
             idle.command = rest_command(self.robot, step, now, self.command_mode)
             return idle
         state = self.sample.state
-        z = state[:2].copy()
-        v = head_velocity(state, self.spec.params.head_offset_m)
+        x, y, theta, speed, yaw_rate = state.tolist()  # floats: numpy costs ~1 us per call on 2 numbers
+        z = np.array((x, y))
+        v = np.array(head_velocity_scalar(theta, speed, yaw_rate, self.spec.params.head_offset_m))
         # The reference is a function of time: the leader evaluates it at the sample's instant.
         u = leader_acceleration(self.sample.t_s, z, v, self.start, self.spec.reference, self.spec.tracking)
         act = actuate(self.robot, step, now, state, u, self.spec.params, self.command_mode, self.h)

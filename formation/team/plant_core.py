@@ -258,7 +258,9 @@ class PlantCore:
         for _ in range(n_steps):
             if self.injector.pending:
                 self._deliver()
-            self._watchdog()
+            # no robot can be late while the oldest last command is recent: skip the array work then
+            if self.step - self._oldest_command_step() > self.watchdog_steps:
+                self._watchdog()
             if self._velocity_targets:
                 self._velocity_torques()
             if self.zeroed.any():
@@ -280,6 +282,9 @@ class PlantCore:
             self.step += 1
             if self.halted is not None and self.at_rest_s is None and self.step % 10 == 0 and self.at_rest():
                 self.at_rest_s = self.t_s
+
+    def _oldest_command_step(self) -> int:
+        return int(self.last_command_step.min()) if len(self.robots) else self.step
 
     @property
     def t_s(self) -> float:
