@@ -12,12 +12,10 @@ the pure checks of :mod:`formation.net.wire_checks`:
   control period past step 0). Lockstep: the newest step this receiver knows plus its tolerance:
   0 for the plant (it owns the clock and knows the step it published last), one control period for
   a controller (past the tick whose command it is about to send: the plant's next sample and a
-  neighbour's share of the next tick may come before its own next tick), two for the monitor. The
-  monitor runs no tick: it follows the newest step it admitted from anyone (on one link messages
-  arrive in order, and a sender's next message is at most a control period, or a share period,
-  past its previous one; but the plant's link may lag others by several ticks, so the plant's
-  samples alone are no reference). A forger can raise that reference by admitted messages; the
-  monitor commands nothing, so that costs at most a wrong recording;
+  neighbour's share of the next tick may come before its own next tick). The monitor runs no tick
+  and commands nothing: in lockstep it admits any step up to the run's end (messages on different
+  keys overtake each other by several ticks under load; a forged future message costs at most a
+  wrong recording, a refused real one a hole in it);
 - **start**: lists every role the scenario needs and a ``t0_wall_s`` close to now.
 
 The receive path (:meth:`formation.net.bus.Bus.subscribe`) calls :meth:`Admission.check` on every
@@ -156,7 +154,13 @@ class Admission:
         self.follows_traffic = kind not in ("plant", "agent", "agents", "leader")  # the monitor: no tick of its own
         # wall: steps of clock tolerance; lockstep: how far past the newest known step
         self.wall_tolerance = self.control_steps
-        self.lockstep_tolerance = (0 if self.owns_clock else 2 if self.follows_traffic else 1) * self.control_steps
+        # The monitor in lockstep has no bound but the run's end: messages on different keys may
+        # overtake each other by more than a few ticks under load (seen with hosted agents: 16-26 of
+        # 150 real commands refused with a two-period bound), and a refused real message is a hole
+        # in the recording, whereas a forged future one can only mislabel it (the monitor commands
+        # nothing).
+        ticks = self.control_steps
+        self.lockstep_tolerance = 0 if self.owns_clock else self.total_steps if self.follows_traffic else ticks
         # The newest step this receiver knows. A controller is told its tick before it sends the
         # command of it; before the first one, tick 0 is the newest that can exist.
         self.known = 0 if self.owns_clock or self.follows_traffic else -self.control_steps

@@ -113,12 +113,14 @@ def test_lockstep_a_controller_accepts_one_control_period_past_its_tick(s):
     assert reason(adm, "robot/1/sensor", "sensor", "plant", sensor(1, 10**9)) == "future_step"
 
 
-def test_lockstep_the_monitor_follows_the_samples_it_admitted(s):
+def test_lockstep_the_monitor_admits_any_step_up_to_the_end_of_the_run(s):
     adm = Admission(s, "lockstep", "monitor")
-    assert reason(adm, "robot/1/sensor", "sensor", "plant", sensor(1, 20)) is None  # two periods
-    assert reason(adm, "robot/1/cmd", "cmd", "agent/1", cmd(1, 50)) == "future_step"
-    assert reason(adm, "robot/1/sensor", "sensor", "plant", sensor(1, 40)) is None
-    assert reason(adm, "robot/1/cmd", "cmd", "agent/1", cmd(1, 60)) is None
+    last = s.control_ticks * s.rates.steps(s.rates.control_hz)
+    # messages on different keys may overtake each other by many ticks: only the end bounds them
+    assert reason(adm, "robot/1/cmd", "cmd", "agent/1", cmd(1, 500)) is None
+    assert reason(adm, "robot/1/sensor", "sensor", "plant", sensor(1, 20)) is None
+    assert reason(adm, "robot/1/sensor", "sensor", "plant", sensor(1, last)) is None
+    assert reason(adm, "robot/1/sensor", "sensor", "plant", sensor(1, last + 10)) == "future_step"
 
 
 def test_wall_clock_one_control_period_of_tolerance_and_nothing_after_the_end(s):
