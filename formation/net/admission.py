@@ -225,14 +225,9 @@ class Admission:
             raise
 
     def _owner(self, key: str, sender: str) -> bool:
-        """Whether ``sender`` owns ``key`` (:func:`wire_checks.key_owner_ok`, and no ``agent/<leader id>``
-        on the leader's keys, which that lets pass); remembered for the next message (bounded: a
-        flood of invented senders does not grow it)."""
+        """Whether ``sender`` owns ``key`` (:func:`wire_checks.key_owner_ok`), remembered for the next
+        message (bounded: a flood of invented senders does not grow it)."""
         owner = wire_checks.key_owner_ok(key, sender, self.leader_id)
-        parts = wire_checks.key_suffix(key).split("/")
-        leader_key = parts[0] == "robot" and parts[1:] in ([str(self.leader_id), "cmd"], [str(self.leader_id), "share"])
-        if owner and leader_key and sender != "leader":
-            owner = False
         if len(self._owners) < OWNERS_KEPT:
             self._owners[(key, sender)] = owner
         return owner

@@ -37,7 +37,8 @@ def key_owner_ok(key: str, sender: str, leader_id: int | None) -> bool:
     """True when ``sender`` is a role allowed to put on ``key`` (a full key or the part under
     ``formation/<ns>/``). Owners: robot/<id>/sensor the robot side (``plant``, or ``plant/<ids>``
     listing id); robot/<id>/cmd and share the robot's controller (``agent/<id>``, or ``leader`` for
-    ``leader_id``); clock ``plant``; ctl/* ``launcher``; diag/<role> that role."""
+    ``leader_id``, whose keys are the leader's alone: ``agent/<leader_id>`` owns nothing); clock
+    ``plant``; ctl/* ``launcher``; diag/<role> that role."""
     parts = key_suffix(key).split("/")
     head = parts[0]
     if head == "robot":
@@ -53,7 +54,7 @@ def key_owner_ok(key: str, sender: str, leader_id: int | None) -> bool:
         if parts[2] in ("cmd", "share"):
             if sender == "leader":
                 return robot == leader_id
-            return kind == "agent" and robots is not None and robot in robots
+            return kind == "agent" and robots is not None and robot in robots and robot != leader_id
         return False
     if head == "diag":
         return "/".join(parts[1:]) == sender

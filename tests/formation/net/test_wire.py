@@ -398,6 +398,9 @@ def test_the_fast_decoder_takes_the_hot_types(msg_type):
         ("formation/ns/robot/3/cmd", "agent/2", False),
         ("formation/ns/robot/3/share", "agent/3", True),
         ("formation/ns/robot/6/cmd", "leader", True),
+        ("formation/ns/robot/6/cmd", "agent/6", False),  # the leader's keys are the leader's alone
+        ("formation/ns/robot/6/share", "agent/6", False),
+        ("formation/ns/robot/6/sensor", "plant/6", True),
         ("formation/ns/robot/3/cmd", "leader", False),
         ("formation/ns/robot/3/cmd", "plant", False),
         ("formation/ns/robot/x/cmd", "agent/x", False),
