@@ -117,15 +117,21 @@ def merge_results(launcher: Launcher, wall_s: float) -> dict[str, Any] | None:
     for d in diag.values():
         links.update(d.get("links") or {})
     agents = {name: d for name, d in diag.items() if name.startswith("agent")}
+    monitor = metrics.get("monitor") or {}
     metrics["network"] = {
         "links": links,  # per receiving link: sent, delivered, dropped, delayed, delay p50/p99
         "input_age_ms": {name: d.get("input_age_ms") for name, d in agents.items()},
         "safe_stops": {name: d.get("safe_stops") for name, d in agents.items()},
         "stale_inputs_used": {name: d.get("stale_used") for name, d in agents.items()},
         "unused_inputs": {name: d.get("unused_inputs") for name, d in agents.items()},
+        # per process: refused messages per reason, and per sender then reason (who sent them)
         "rejected": {
             **{name: d.get("rejected", {}) for name, d in diag.items()},
-            "monitor": metrics.get("monitor", {}).get("rejected", {}),
+            "monitor": monitor.get("rejected", {}),
+        },
+        "rejected_by_sender": {
+            **{name: d.get("rejected_by_sender", {}) for name, d in diag.items()},
+            "monitor": monitor.get("rejected_by_sender", {}),
         },
         "ticks_skipped": {name: d.get("ticks_skipped") for name, d in diag.items() if "ticks_skipped" in d},
         "stale_policy": launcher.scenario.agent.stale_policy,
