@@ -199,7 +199,7 @@ def test_an_agent_whose_law_output_blows_up_reports_it_within_a_control_period(t
 
 
 def test_a_killed_monitor_leaves_a_recording_that_verifies(tmp_path, reaper):
-    from formation.tools.viewer.viewer import verify
+    from formation.tools.viewer.verify import verify
 
     ns = fresh_namespace("killmon")
     run = LauncherProcess(["--duration", "14"], tmp_path, ns, reaper)

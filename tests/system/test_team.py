@@ -22,8 +22,8 @@ from formation.net import wire
 from formation.net.bus import make_config
 from formation.simulation import simulate
 from formation.tools.launcher.launcher import Launcher
-from formation.tools.recording.recording import read_scalars, row_count
-from formation.tools.viewer.viewer import verify
+from formation.tools.recording import read_scalars, row_count
+from formation.tools.viewer.verify import verify
 from tests.procs import LauncherProcess, Reaper, alive, child_with, free_port, fresh_namespace, processes_of, read_json
 
 pytestmark = pytest.mark.network

@@ -116,7 +116,7 @@ def _write(path: Path, recording_id: str, name: str, fill) -> Path:
 
 def write_compare_rrd(runs: Sequence[Run], labels: Sequence[str], path: Path) -> Path:
     """Write ``path``: one recording per run plus the overlay recording (see the module docstring)."""
-    from formation.tools.viewer.viewer import rerun_executable
+    from formation.tools.viewer.processes import rerun_executable
 
     path = Path(path)
     with tempfile.TemporaryDirectory(prefix="compare-rrd-", dir=path.parent) as tmp:

@@ -94,7 +94,7 @@ def _cmd_simulate(args: argparse.Namespace) -> int:
     m = record.save(args.out)
     (args.out / "scenario.toml").write_text(s.to_toml())  # the run's own scenario, beside its results
     if args.rerun:
-        from formation.tools.recording.recording import record_run
+        from formation.tools.recording import record_run
 
         record_run(record, args.out / "recording.rrd")
     print(f"{s.controller}: {console_line(m)}  -> {args.out}/metrics.json")
@@ -129,17 +129,18 @@ def _cmd_sweep(args: argparse.Namespace) -> int:
 
 
 def _cmd_view(args: argparse.Namespace) -> int:
-    from formation.tools.viewer import viewer
+    from formation.tools.viewer import ViewerError, view
 
     try:
-        return viewer.view(args.target, web=args.web, port=args.port)
-    except viewer.ViewerError as exc:
+        return view(args.target, web=args.web, port=args.port)
+    except ViewerError as exc:
         print(f"formation view: {exc}", file=sys.stderr)
         return 1
 
 
 def _cmd_snapshot(args: argparse.Namespace) -> int:
-    from formation.tools.viewer import viewer
+    from formation.tools.viewer import ViewerError
+    from formation.tools.viewer.snapshot import snapshot
 
     try:
         w, h = (int(x) for x in args.size.lower().split("x"))
@@ -147,8 +148,8 @@ def _cmd_snapshot(args: argparse.Namespace) -> int:
         print(f"formation snapshot: --size {args.size!r}: expected WIDTHxHEIGHT, e.g. 1600x900", file=sys.stderr)
         return 2
     try:
-        path = viewer.snapshot(args.target, args.png, width=w, height=h, timeout_s=args.timeout)
-    except viewer.ViewerError as exc:
+        path = snapshot(args.target, args.png, width=w, height=h, timeout_s=args.timeout)
+    except ViewerError as exc:
         print(f"formation snapshot: {exc}", file=sys.stderr)
         return 1
     print(f"wrote {path}")

@@ -221,7 +221,7 @@ def _run_point(args: tuple[str, str, Point, str, bool]) -> dict[str, Any]:
     run_dir = Path(out) / "runs" / point.id
     record.save(run_dir)
     if rerun:
-        from formation.tools.recording.recording import record_run
+        from formation.tools.recording import record_run
 
         record_run(record, run_dir / "recording.rrd")
     (run_dir / "scenario.toml").write_text(s.to_toml())

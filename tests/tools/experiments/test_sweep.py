@@ -11,7 +11,7 @@ import pytest
 from formation.config import ScenarioError
 from formation.simulation import simulate
 from formation.tools.experiments.sweep import load_spec, point_scenario, run_sweep
-from formation.tools.viewer.viewer import verify
+from formation.tools.viewer.verify import verify
 
 SPEC = """
 base = "paper-100hz"

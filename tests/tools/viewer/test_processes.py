@@ -126,10 +126,9 @@ def test_live_server_serves_on_loopback_and_leaves_nothing_behind():
     assert not psutil.pid_exists(pid) or psutil.Process(pid).status() == psutil.STATUS_ZOMBIE
 
 
-def test_the_old_import_path_still_works():
-    """The CLI and the monitor imported formation.tools.viewer.viewer; it re-exports the same objects."""
-    from formation.tools.viewer import snapshot, verify, viewer
+def test_every_viewer_failure_is_a_viewer_error():
+    """The CLI catches ViewerError alone and prints one line: snapshot's and verify's failures are ViewerErrors."""
+    from formation.tools.viewer import ViewerError, snapshot, verify
 
-    assert viewer.view is processes.view and viewer._Viewer is processes._Viewer
-    assert viewer.snapshot is snapshot.snapshot and viewer.SnapshotError is snapshot.SnapshotError
-    assert viewer.verify is verify.verify and issubclass(viewer.VerifyError, viewer.ViewerError)
+    assert issubclass(snapshot.SnapshotError, ViewerError) and issubclass(verify.VerifyError, ViewerError)
+    assert issubclass(processes.RecordingNotFoundError, ViewerError)

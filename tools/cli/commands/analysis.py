@@ -16,7 +16,7 @@ def _fail(command: str, exc: Exception) -> int:
 def _errors() -> tuple[type[Exception], ...]:
     from formation.rundir import RunDirError
     from formation.tools.analysis.outdir import OutDirError
-    from formation.tools.viewer.viewer import ViewerError
+    from formation.tools.viewer import ViewerError
 
     return RunDirError, OutDirError, ViewerError
 
