@@ -5,7 +5,7 @@ diagnostics and to the liveliness of every process. It assembles the ground trut
 instant once every robot's sample for it has arrived, and the control of each tick once every
 robot's command for it has arrived, and streams both to a Rerun recording (``DIR/recording.rrd``
 by default; ``--rerun-serve`` / ``--rerun-connect`` for a live viewer) through the same
-:class:`~formation.tools.recording.recording.TeamRecorder` as ``formation simulate --rerun``. At the end it writes
+:class:`~formation.tools.recording.recorder.TeamRecorder` as ``formation simulate --rerun``. At the end it writes
 ``metrics.json`` and ``timeseries.npz`` (the schema of ``formation simulate``). It publishes
 nothing but its liveliness token, so stopping it cannot change the control.
 """
@@ -385,12 +385,12 @@ def _recorder(options: MonitorOptions, shell: ProcessShell) -> Any:
     path = options.recording_path
     if path is None and rec_opts.serve_port is None and rec_opts.connect_url is None:
         return None
-    from formation.tools.recording.recording import TeamRecorder
+    from formation.tools.recording import TeamRecorder
 
     connect = rec_opts.connect_url
     server = None
     if rec_opts.serve_port is not None:
-        from formation.tools.viewer.viewer import LiveServer
+        from formation.tools.viewer import LiveServer
 
         server = LiveServer(rec_opts.serve_port, rec_opts.serve_port + 1)
         connect = server.grpc_url
