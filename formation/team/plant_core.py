@@ -29,8 +29,6 @@ from ..velocity_command import clip_setpoint, lag_increment, rim_limited
 from .common import EVENTS_KEPT, SIZE_BYTES, add_event
 from .divergence import check_state
 
-# (unused since the velocity mode models the base's speed loop: RobotParams.speed_loop_time_constant_s)
-VELOCITY_LOOP_GAIN = 50.0
 _DISTURBANCE_BLOCK = 1024  # physics steps of disturbance drawn at once (per robot)
 # Up to this many robots the physics runs on Python floats, robot by robot (rk4_step_scalar, ~2 us
 # per robot); beyond, on arrays (rk4_step, ~50 us whatever the number). Both give the same bits.
