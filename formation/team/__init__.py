@@ -22,7 +22,7 @@ from .common import SIZE_BYTES
 from .control_step import ControlStep
 from .follower_core import FollowerCore
 from .leader_core import LeaderCore
-from .plant_core import VELOCITY_LOOP_GAIN, PlantCore
+from .plant_core import PlantCore
 from .receiver import Receiver
 
-__all__ = ["SIZE_BYTES", "VELOCITY_LOOP_GAIN", "ControlStep", "FollowerCore", "LeaderCore", "PlantCore", "Receiver"]
+__all__ = ["SIZE_BYTES", "ControlStep", "FollowerCore", "LeaderCore", "PlantCore", "Receiver"]
