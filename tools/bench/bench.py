@@ -11,29 +11,112 @@ from formation.messages import SensorSample, SharedState
 from formation.simulation import simulate
 from formation.team import FollowerCore, PlantCore
 
+# The child of ``bench core``: one simulate() of one configuration, CPU and wall time as JSON. It runs
+# in a fresh interpreter so that a baseline checkout (FORMATION_BENCH_BASELINE) is imported instead of
+# this package, and so that no run inherits another's warm caches or garbage.
+_CORE_CHILD = """
+import dataclasses, json, sys, time
+from formation import scenario as sm
+from formation.simulation import simulate
+name, law, memory, duration = sys.argv[1], sys.argv[2], sys.argv[3], float(sys.argv[4])
+s = sm.load(name).with_overrides(controller=law, duration_s=duration)
+if memory != "-":
+    try:
+        s = dataclasses.replace(s, gains={**s.gains, law: dataclasses.replace(s.gains[law], memory=memory)})
+    except TypeError:
+        print(json.dumps({"error": "this revision has no memory option"}))
+        sys.exit(0)
+simulate(s.with_overrides(duration_s=0.1))  # imports and first-call costs out of the figure
+cpu0, wall0 = time.process_time(), time.perf_counter()
+simulate(s)
+print(json.dumps({"cpu_s": time.process_time() - cpu0, "wall_s": time.perf_counter() - wall0}))
+"""
+
+CORE_LAWS = ("soca", "dsmc", "adfoftsmc", "adfoftsmc-paper")
+BASELINE_ENV = "FORMATION_BENCH_BASELINE"  # a checkout of another revision (its root), measured alongside
+
+
+def _core_run(root: str, name: str, law: str, memory: str, duration_s: float) -> dict:
+    import json
+    import os
+    import subprocess
+    import sys
+
+    env = dict(os.environ, PYTHONPATH=root)
+    out = subprocess.run(
+        [sys.executable, "-c", _CORE_CHILD, name, law, memory, str(duration_s)],
+        env=env,
+        capture_output=True,
+        text=True,
+        cwd="/",  # not this checkout: PYTHONPATH alone decides which code runs
+    )
+    if out.returncode != 0:
+        lines = out.stderr.strip().splitlines() or ["no output"]
+        return {"error": lines[-1]}
+    return json.loads(out.stdout.strip().splitlines()[-1])
+
+
+def _factor(res: dict, duration_s: float) -> str:
+    if "error" in res:
+        return "n/a"
+    return f"{duration_s / res['cpu_s']:5.1f}x ({res['cpu_s']:5.2f} s)"
+
 
 def bench_core(duration_s: float | None) -> None:
-    print("In-process reference simulation (wall time per run, simulated s per wall s):")
+    """Real-time factors of the built-in runs per law, full and bounded fractional memory.
+
+    The factor is simulated seconds per CPU second of the simulating process (time.process_time), so
+    that other jobs on the machine inflate it less than wall time would. With the environment variable
+    FORMATION_BENCH_BASELINE set to the root of another checkout (``git worktree add DIR REV``), every
+    configuration is also measured on that code, alternately in the same command, and the speed-up printed.
+    """
+    import os
+    from pathlib import Path
+
+    here = str(Path(scenario_mod.__file__).resolve().parents[1])  # the root that holds this formation package
+    baseline = os.environ.get(BASELINE_ENV)
+    print(f"In-process reference simulation: simulated s per CPU s of the process (load {_load()})")
+    if baseline:
+        print(f"  baseline: {baseline} (measured alternately with this code, {here})")
+    head = f"  {'scenario':12s} {'law':16s} {'memory':8s} {'this code':>18s}"
+    print(head + (f" {'baseline':>18s} {'speed-up':>8s}" if baseline else ""))
     for name in ("paper", "paper-100hz"):
-        base = scenario_mod.load(name).with_overrides(duration_s=duration_s)
-        for c in ("soca", "dsmc", "adfoftsmc", "adfoftsmc-paper"):
-            s = base.with_overrides(controller=c)
-            t0 = time.perf_counter()
-            simulate(s)
-            wall = time.perf_counter() - t0
-            print(
-                f"  {name:12s} {c:16s} {s.duration_s:5.1f} s simulated in {wall:6.2f} s  "
-                f"({s.duration_s / wall:5.1f}x real time)"
-            )
+        duration = duration_s if duration_s is not None else scenario_mod.load(name).duration_s
+        for law in CORE_LAWS:
+            for memory in ("full", "bounded") if law.startswith("adfoftsmc") else ("-",):
+                now = _core_run(here, name, law, memory, duration)
+                line = f"  {name:12s} {law:16s} {memory:8s} {_factor(now, duration):>18s}"
+                if baseline:
+                    old = _core_run(baseline, name, law, memory, duration)
+                    ratio = old["cpu_s"] / now["cpu_s"] if "error" not in old and "error" not in now else None
+                    line += f" {_factor(old, duration):>18s} {f'{ratio:.2f}x' if ratio else 'n/a':>8s}"
+                print(line, flush=True)
+    print(f"  (load {_load()} at the end)")
+    _core_parts()
+
+
+def _load() -> str:
+    import os
+
+    try:
+        return "average " + ", ".join(f"{x:.1f}" for x in os.getloadavg()) + f" on {os.cpu_count()} cores"
+    except OSError:
+        return "unknown"
+
+
+def _core_parts() -> None:
+    """CPU per physics step and per controller step, in this process."""
     s = scenario_mod.load("paper")
     plant = PlantCore(s)
     n = 2000
-    t0 = time.perf_counter()
+    for r in s.robot_ids:  # commanded at every step, as in a run (else the watchdog brakes them all)
+        plant.last_command_step[plant._row[r]] = 10**9
+    t0 = time.process_time()
     plant.advance(n)
-    per = (time.perf_counter() - t0) / n
-    print(f"Plant physics: {per * 1e6:.1f} us per step for {len(s.robot_ids)} robots (RK4)")
-    print("One controller step per agent (mean over the first N steps; fractional laws grow with memory):")
-    for c in ("soca", "dsmc", "adfoftsmc", "adfoftsmc-paper"):
+    per = (time.process_time() - t0) / n
+    print(f"Plant physics: {per * 1e6:.1f} us CPU per physics step for {len(s.robot_ids)} robots")
+    print("One controller step per agent (mean over the first N steps; full fractional memory grows):")
+    for c in CORE_LAWS:
         sc = s.with_overrides(controller=c)
         for steps in (1000, 15000):
             agent = FollowerCore(sc, sc.followers[0].id)
@@ -41,15 +124,15 @@ def bench_core(duration_s: float | None) -> None:
             hz = sc.rates.physics_hz
             z = np.zeros(2)
             state = np.array([0.1, 0.4, 0.0, 0.0, 0.0])
-            t0 = time.perf_counter()
+            t0 = time.process_time()
             for k in range(steps):  # one sample and one share per heard robot in, one step out
                 step = k * cs
                 agent.receive_sensor(SensorSample(agent.robot, step, step / hz, state))
                 for j in agent.hears:
                     agent.receive_share(SharedState(j, step, step / hz, z, z, z, z, 0))
                 agent.step(step + cs)
-            per = (time.perf_counter() - t0) / steps
-            print(f"  {c:16s} {steps:6d} steps: {per * 1e6:6.1f} us per step")
+            per = (time.process_time() - t0) / steps
+            print(f"  {c:16s} {steps:6d} steps: {per * 1e6:6.1f} us CPU per step")
 
 
 # ---------------------------------------------------------------- bench loop
