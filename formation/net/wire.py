@@ -31,10 +31,10 @@ import numpy as np
 from ..messages import SensorSample, SharedState, WheelCommand
 from .wire_schema import ENCODING, ENVELOPE, KNOWN_VERSIONS, MESSAGES, SCHEMA_VERSION, Field, Reason
 
-# The version the project's processes put on what they send. They send 1 until each of them does
-# everything version 2 asks (docs/wire-contract.md, "What each process must do"); then this becomes
-# SCHEMA_VERSION. Receivers accept both (see "Versions" on the page).
-SENT_VERSION = 1
+# The version the project's processes put on what they send: 2, now that each of them does what
+# version 2 asks (docs/wire-contract.md, "Versions"). Receivers accept 1 and 2; ``formation start``
+# without a scenario still sends a version 1 start (it knows no duration or rates to put in one).
+SENT_VERSION = SCHEMA_VERSION
 
 __all__ = [
     "ENCODING",

@@ -55,6 +55,7 @@ from .safety import (
     summary_line,
 )
 from .supervisor import Supervisor, popen_child
+from .wire_versions import RobotSideVersions
 
 __all__ = ["Launcher", "default_out", "free_port", "start_run"]
 
@@ -153,6 +154,7 @@ class Launcher:
         self.diverged: dict[str, Any] | None = None  # robot, t_s, what, message of a divergence
         self.refused: str | None = None  # another launcher holds the namespace
         self.supervisor: Supervisor | None = None  # process faults and restarts (wall clock, after start)
+        self.versions: RobotSideVersions | None = None  # warns when a robot side sends wire version 1
         self._port_given = listen_port is not None
         self.recording_note: str | None = None  # a recording the launcher had to repair
         self.interrupted = False
@@ -387,6 +389,7 @@ class Launcher:
         )
         self.say(self.secure.banner if self.secure else BANNER_PLAIN)
         watch_events(bus, self.say, self.echo)  # safe stops and resumes on the console as they happen
+        self.versions = RobotSideVersions(self.scenario.robot_ids, self.say).watch(bus)
         self._wait_ready(bus)
         if self.refused:
             return
@@ -423,6 +426,8 @@ class Launcher:
         while True:
             if self.supervisor is not None:
                 self.supervisor.poll()
+            if self.versions is not None:
+                self.versions.poll()  # undeclared once every robot was seen
             if self._check_children():
                 return
             if self.failure:

@@ -137,7 +137,10 @@ def merge_results(launcher: Launcher, wall_s: float) -> dict[str, Any] | None:
         "stale_policy": launcher.scenario.agent.stale_policy,
         "sample_period_s": 1.0 / launcher.scenario.rates.sensor_hz,
     }
-    launcher_events = launcher.supervisor.events if launcher.supervisor is not None else []
+    launcher_events = list(launcher.supervisor.events) if launcher.supervisor is not None else []
+    versions = getattr(launcher, "versions", None)  # a robot side that sends wire version 1
+    if versions is not None:
+        launcher_events += versions.events
     metrics["events"] = sorted(
         [*(ev for d in diag.values() for ev in (d.get("events") or [])), *launcher_events],
         key=lambda ev: ev.get("t_s") if isinstance(ev.get("t_s"), (int, float)) else 0.0,

@@ -178,8 +178,8 @@ def test_the_page_lists_every_rejection_reason():
 def test_the_pages_version_and_the_codes():
     text = PAGE.read_text()
     assert text.startswith(f"# Wire contract, schema version {wire.SCHEMA_VERSION}\n")
-    assert wire.KNOWN_VERSIONS == (1, 2) and wire.SENT_VERSION in wire.KNOWN_VERSIONS
-    assert "`SENT_VERSION` in `formation/net/wire.py`" in text
+    assert wire.KNOWN_VERSIONS == (1, 2) and wire.SENT_VERSION == wire.SCHEMA_VERSION
+    assert f"sends `v = {wire.SENT_VERSION}`\n(`SENT_VERSION` in `formation/net/wire.py`)" in text
 
 
 # ---------------------------------------------------------------- what the team sends
