@@ -72,7 +72,6 @@ class PlantProcess:
         self.loop_latency_ms: deque[float] = deque(maxlen=200_000)
         self.lateness_ms: deque[float] = deque(maxlen=200_000)
         self.overruns = 0
-        self.commands_wrong_robot = 0
         self.samples_published = 0
         self._events_logged = 0
         self.run_end_s: float | None = None  # simulated time the run ended (before the final braking)
@@ -104,13 +103,19 @@ class PlantProcess:
 
     def _receive(self, arrival: Arrival) -> int | None:
         """Hand a command to the core; returns its robot (None when it was dropped as bad)."""
+        # A command naming another robot than its key never gets here (the bus's admission refused it
+        # as wrong_robot). A step beyond this plant's own is checked here again: in lockstep admission
+        # already allows none, but in wall clock it allows a control period of clock offset, and a
+        # command answers a sample this plant already published, so a later one would block the real
+        # commands of that period (the robot ignores commands older than the newest it applied).
         robot, fields = arrival.sender, arrival.fields
-        if fields["robot"] != robot:
-            self.commands_wrong_robot += 1
-            return None
-        if not 0 <= fields["step"] <= self.core.step:
-            # a command answers a sample this plant already published: a later step is a bad message
-            self.shell.bus.reject("implausible_step", f"cmd for robot {robot} with step {fields['step']}")
+        if fields["step"] > self.core.step:
+            sender = arrival.envelope.sender if arrival.envelope is not None else None
+            self.shell.bus.reject(
+                wire.Reason.FUTURE_STEP,
+                f"cmd for robot {robot} with step {fields['step']}, the plant is at {self.core.step}",
+                sender,
+            )
             return None
         self.core.receive_command(wire.command_from(fields))
         return robot
@@ -146,7 +151,6 @@ class PlantProcess:
             "loop_latency_ms_p50": percentile(loop, 50),
             "loop_latency_ms_p99": percentile(loop, 99),
             "loop_latency_ms_max": max(loop) if loop else None,
-            "commands_wrong_robot": self.commands_wrong_robot,
             "rejected": dict(self.shell.bus.rejected),
             "rejected_by_sender": self.shell.bus.rejected_by_sender(),
             **self.core.diagnostics(),

@@ -99,25 +99,11 @@ class ControlLoop:
         self.next_diag_s = 0.0  # wall clock: when the next diagnostics go out
 
     # ------------------------------------------------------------ inputs
-    def _plausible(self, arrival: Arrival) -> bool:
-        """A step outside the run, or further ahead than any sender can be, is a bad message (counted)."""
-        step = arrival.fields["step"]
-        if self.t0 is not None:  # wall clock: nobody is more than half a second ahead of the clock
-            limit = (time.time() - self.t0 + 0.5) * self.sched.physics_hz
-        else:  # lockstep: the plant and the neighbours are at most a share period ahead of this loop
-            limit = self.current_step + 2 * self.sched.control_steps * self.sched.share_every
-        if 0 <= step <= min(limit, self.sched.total_steps):
-            return True
-        self.shell.bus.reject(
-            "implausible_step", f"{arrival.kind.value} from robot {arrival.fields.get('robot')} with step {step}"
-        )
-        return False
-
     def _take(self, arrivals: Iterable[Arrival], feed: bool) -> None:
         """Sort received messages; with ``feed`` (wall clock) hand them to the core at once."""
+        # Steps beyond the schedule never get here: the bus's admission refused and counted them
+        # (future_step; formation/net/admission.py), before the inbox.
         for a in arrivals:
-            if not self._plausible(a):
-                continue
             if a.kind is Kind.CLOCK:
                 self.clock_steps.append(a.fields["step"])
                 continue

@@ -69,12 +69,18 @@ def test_lockstep_publishes_every_scheduled_sample_and_applies_the_commands(s, t
 def test_commands_for_another_robot_or_from_the_future_are_counted_not_applied(s):
     shell = FakeShell(s, "plant")
     plant = PlantProcess(shell, None, None)
+    # another robot's command on robot 3's key is refused by the bus's admission, before the inbox
     cmd = wire.command_fields(WheelCommand(2, 0, 0.0, np.ones(2)))
-    assert plant._receive(arrival(Kind.CMD, cmd, sender=3)) is None
-    assert plant.commands_wrong_robot == 1
+    with pytest.raises(wire.WireError) as info:
+        shell.bus.admission.check("formation/test/robot/3/cmd", "cmd", wire.Envelope("cmd", "agent/3", 1, 0.0), cmd)
+    assert info.value.reason == wire.Reason.WRONG_ROBOT and info.value.sender == "agent/3"
+    # a command beyond the plant's own step: admission refuses it in lockstep, the plant in any clock
     future = wire.command_fields(WheelCommand(3, 50, 0.05, np.ones(2)))
+    with pytest.raises(wire.WireError) as info:
+        shell.bus.admission.check("formation/test/robot/3/cmd", "cmd", wire.Envelope("cmd", "agent/3", 1, 0.0), future)
+    assert info.value.reason == wire.Reason.FUTURE_STEP
     assert plant._receive(arrival(Kind.CMD, future, sender=3)) is None
-    assert shell.bus.rejected["implausible_step"] == 1
+    assert shell.bus.rejected == {"future_step": 1}
     assert plant._receive(arrival(Kind.CMD, wire.command_fields(WheelCommand(3, 0, 0.0, np.ones(2))), sender=3)) == 3
     assert plant.core.commands_applied[3] == 1 and plant.core.commands_applied[2] == 0
 

@@ -91,11 +91,14 @@ def test_arrivals_naming_another_robot_or_an_impossible_step_are_counted_not_use
     other = dict(wire.sensor_fields(samples[0]), robot=2)
     loop._take([arrival(Kind.SENSOR, other, sender=ROBOT)], feed=True)
     assert loop.wrong_sender == 1 and loop.newest_sample_step == -1
-    future = dict(wire.sensor_fields(samples[0]), step=10**6)
-    loop._take([arrival(Kind.SENSOR, future, sender=ROBOT)], feed=True)
-    assert shell.bus.rejected["implausible_step"] == 1 and loop.newest_sample_step == -1
+    # a step beyond the schedule is refused before the inbox, by the bus's admission (counted there)
+    future = dict(wire.sensor_fields(samples[0]), step=10**6, t_s=10**6 / s.rates.physics_hz)
+    env = wire.Envelope("sensor", "plant", 1, 0.0)
+    with pytest.raises(wire.WireError) as info:
+        shell.bus.admission.check(f"formation/test/robot/{ROBOT}/sensor", "sensor", env, future)
+    assert info.value.reason == wire.Reason.FUTURE_STEP and info.value.sender == "plant"
     loop._take([arrival(Kind.SENSOR, wire.sensor_fields(samples[0]), sender=ROBOT)], feed=True)
     loop.core.step(0)  # delivers what was received
     assert loop.newest_sample_step == 0 and np.array_equal(loop.core.sample.state, samples[0].state)
     d = loop.diagnostics()
-    assert d["wrong_sender"] == 1 and d["rejected"] == {"implausible_step": 1}
+    assert d["wrong_sender"] == 1 and d["rejected"] == {}

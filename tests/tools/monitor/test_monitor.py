@@ -73,12 +73,18 @@ def test_complete_instants_become_rows_and_the_record_is_written(s, tmp_path):
     assert m["monitor"]["incomplete_samples"] == 0 and m["monitor"]["rejected"] == {}
 
 
-def test_an_unknown_robot_or_a_step_outside_the_run_is_counted(s):
+def test_an_unknown_robot_or_a_step_outside_the_run_is_refused_by_admission(s):
+    from formation.net import wire
+
     shell = FakeShell(s, "monitor")
-    mon = Monitor(shell)
-    mon._take([_sensor(42, 0, 0.0), _sensor(1, 10**6, 0.0)])
-    assert shell.bus.rejected == {"unknown_robot": 1, "implausible_step": 1}
-    assert mon.samples == {}
+    env = wire.Envelope("sensor", "plant", 1, 0.0)
+    reasons = []
+    for robot, step in ((42, 0), (1, 10**6)):
+        fields = {"robot": robot, "step": step, "t_s": step / s.rates.physics_hz, "state": [0.0] * 5}
+        with pytest.raises(wire.WireError) as info:
+            shell.bus.admission.check(f"formation/test/robot/{robot}/sensor", "sensor", env, fields)
+        reasons.append(info.value.reason)
+    assert reasons == [wire.Reason.WRONG_ROBOT, wire.Reason.FUTURE_STEP]
 
 
 def test_link_health_reads_each_graph_link_of_an_agents_diagnostics(s):
