@@ -104,13 +104,9 @@ class Monitor:
             if a.kind is Kind.DIAG:
                 self._on_diag(f["role"], f["body"])
                 continue
+            # a robot outside the scenario or a step beyond the run's end never gets here: the bus's
+            # admission refused and counted it (wrong_robot, future_step; formation/net/admission.py)
             robot = f["robot"]
-            if robot not in self.row or not 0 <= f["step"] <= self.sched.total_steps:
-                self.shell.bus.reject(
-                    "implausible_step" if robot in self.row else "unknown_robot",
-                    f"{a.kind.value} of robot {robot} at step {f['step']}",
-                )
-                continue
             if a.kind is Kind.SENSOR:
                 self._take_sample(robot, f)
                 if self.shell.clock == "wall":
