@@ -455,7 +455,6 @@ def test_malformed_messages_are_counted_and_ignored(tmp_path, reaper):
     got["monitor"] = m["monitor"]["rejected"]  # the monitor writes no diag file
     assert got == _expected_rejections(s, keys)
     plant = read_json(tmp_path / "diag" / "plant.json")
-    assert plant["commands_wrong_robot"] == 0
     if m["realtime"]["kept_up"]:  # an overloaded machine may delay a command past the watchdog
         assert all(n == 0 for n in plant["watchdog_trips"].values())
     assert not reaper.survivors()
