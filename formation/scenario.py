@@ -15,12 +15,15 @@ a complete file)::
 
 Unknown keys, missing required keys, wrong types and impossible values are rejected with a
 :class:`~formation.config.ScenarioError` naming the file, the key and the value.
+
+The team's tables ([leader], [[followers]]: LeaderSpec, FollowerSpec) are parsed in
+:mod:`formation.scenario_team`, the writing back to TOML is :mod:`formation.scenario_toml`; both are
+re-exported here.
 """
 
 from __future__ import annotations
 
 import dataclasses
-import json
 import math
 import tomllib
 from dataclasses import dataclass, field
@@ -28,17 +31,34 @@ from importlib import resources
 from pathlib import Path
 from typing import Any, ClassVar
 
-from .config import ScenarioError, as_table, check_keys, coerce, fail, from_table, require, required
+from .config import ScenarioError, check_keys, coerce, fail, from_table, require, required
 from .controllers import LAWS, LawError, gains_type
 from .faults import NetworkSpec, parse_network
 from .graph import Graph
-from .process_faults import ProcessFault, parse_process_faults, process_faults_table
-from .reference import SinusoidReference, TrackingGains
+from .process_faults import ProcessFault, parse_process_faults
 from .robot import RobotParams
+from .scenario_team import COMMAND_MODES, FollowerSpec, LeaderSpec, check_command, parse_followers, parse_leader
+from .scenario_toml import dump_toml
+
+__all__ = [
+    "BUILTIN",
+    "COMMAND_MODES",
+    "STALE_POLICIES",
+    "AgentSettings",
+    "FollowerSpec",
+    "LeaderSpec",
+    "PlantSettings",
+    "Rates",
+    "Scenario",
+    "ScenarioError",
+    "dump_toml",
+    "load",
+    "parse",
+    "read_text",
+]
 
 BUILTIN = ("paper", "paper-100hz", "turtlebot3")
 MAX_RATE_HZ = 100_000  # a sane bound on every rate (the wire's start accepts up to 1e6)
-_PARAM_KEYS = tuple(f.name for f in dataclasses.fields(RobotParams))
 
 
 @dataclass(frozen=True)
@@ -90,8 +110,6 @@ class PlantSettings:
 
 
 STALE_POLICIES = ("hold", "extrapolate", "absent")
-# what an agent sends its robot: wheel torques, or body velocity set-points for the robot's own speed loop
-COMMAND_MODES = ("torque", "velocity")
 
 
 @dataclass(frozen=True)
@@ -138,32 +156,7 @@ class AgentSettings:
         require(self.stop_decel_mps2 > 0, where, "stop_decel_mps2", self.stop_decel_mps2, "must be > 0")
         require(self.stop_gain_per_s > 0, where, "stop_gain_per_s", self.stop_gain_per_s, "must be > 0")
         require(self.max_accel_mps2 > 0, where, "max_accel_mps2", self.max_accel_mps2, "must be > 0 (inf: no cap)")
-        _check_command(self.command, where)
-
-
-def _check_command(value: Any, where: str) -> None:
-    known = ", ".join(COMMAND_MODES)
-    require(value in COMMAND_MODES, where, "command", value, f"unknown command mode (known: {known})")
-
-
-@dataclass(frozen=True)
-class LeaderSpec:
-    id: int
-    initial_pose: tuple[float, float, float]  # x_m, y_m, theta_rad of the head point; at rest
-    params: RobotParams
-    reference: SinusoidReference
-    tracking: TrackingGains
-    command: str | None = None  # "torque" | "velocity"; None: [agent] command
-
-
-@dataclass(frozen=True)
-class FollowerSpec:
-    id: int
-    initial_pose: tuple[float, float, float]  # x_m, y_m, theta_rad of the head point; at rest
-    offset_m: tuple[float, float]  # f_i: desired head position relative to the leader's
-    hears: tuple[int, ...]  # robots whose shared state this follower receives (the leader's id too)
-    params: RobotParams
-    command: str | None = None  # "torque" | "velocity"; None: [agent] command
+        check_command(self.command, where)
 
 
 @dataclass(frozen=True)
@@ -289,26 +282,6 @@ def _check_duration(duration: float, rates: Rates, where: str) -> None:
     )
 
 
-def _robot_params(table: dict, defaults: RobotParams, where: str) -> RobotParams:
-    overrides = {k: table[k] for k in _PARAM_KEYS if k in table}
-    return from_table(RobotParams, {**as_table(defaults), **overrides}, where)
-
-
-def _robot_command(table: dict, where: str) -> str | None:
-    if "command" not in table:
-        return None
-    value = coerce(str, table["command"], where, "command")
-    _check_command(value, where)
-    return value
-
-
-def _pose(value: Any, where: str, key: str) -> tuple[float, float, float]:
-    pose = coerce(tuple[float, float, float], value, where, key)
-    for v in pose:
-        require(math.isfinite(v), where, key, value, "must be finite")
-    return pose
-
-
 def parse(data: dict, source: str) -> Scenario:
     """Validate a parsed TOML document; ``source`` (the file name) prefixes every message."""
     top = (
@@ -343,71 +316,8 @@ def parse(data: dict, source: str) -> Scenario:
 
     robot = from_table(RobotParams, required(data, "robot", source), f"{source}: robot")
 
-    where = f"{source}: leader"
-    lt = check_keys(
-        required(data, "leader", source),
-        ("id", "initial_pose", "reference", "tracking", "command", *_PARAM_KEYS),
-        where,
-    )
-    leader = LeaderSpec(
-        id=coerce(int, required(lt, "id", where), where, "id"),
-        initial_pose=_pose(required(lt, "initial_pose", where), where, "initial_pose"),
-        params=_robot_params(lt, robot, where),
-        reference=from_table(SinusoidReference, lt.get("reference", {}), f"{where}.reference"),
-        tracking=from_table(TrackingGains, lt.get("tracking", {}), f"{where}.tracking"),
-        command=_robot_command(lt, where),
-    )
-
-    ftables = required(data, "followers", source)
-    if not isinstance(ftables, list) or not ftables:
-        fail(source, "followers", ftables, "expected at least one [[followers]] table")
-    followers = []
-    seen = {leader.id: "leader"}
-    for k, ft in enumerate(ftables):
-        where = f"{source}: followers[{k}]"
-        check_keys(ft, ("id", "initial_pose", "offset_m", "hears", "command", *_PARAM_KEYS), where)
-        fid = coerce(int, required(ft, "id", where), where, "id")
-        if fid in seen:
-            fail(where, "id", fid, f"duplicate robot id (already used by the {seen[fid]})")
-        seen[fid] = f"follower in followers[{k}]"
-        offset = coerce(tuple[float, float], required(ft, "offset_m", where), where, "offset_m")
-        require(all(math.isfinite(v) for v in offset), where, "offset_m", list(offset), "must be finite")
-        hears = coerce(tuple[int, ...], required(ft, "hears", where), where, "hears")
-        require(len(hears) > 0, where, "hears", list(hears), "a follower must hear from at least one robot")
-        require(len(set(hears)) == len(hears), where, "hears", list(hears), "lists a robot twice")
-        followers.append(
-            FollowerSpec(
-                fid,
-                _pose(required(ft, "initial_pose", where), where, "initial_pose"),
-                offset,
-                hears,
-                _robot_params(ft, robot, where),
-                _robot_command(ft, where),
-            )
-        )
-    poses: dict[tuple[float, float], str] = {tuple(leader.initial_pose[:2]): "the leader"}
-    for k, f in enumerate(followers):
-        other = poses.setdefault(tuple(f.initial_pose[:2]), f"followers[{k}]")
-        if other != f"followers[{k}]":
-            fail(
-                f"{source}: followers[{k}]",
-                "initial_pose",
-                list(f.initial_pose),
-                f"robot {f.id} starts at the same position as {other}",
-            )
-    # unknown senders and self-loops are named here; reachability too
-    for k, f in enumerate(followers):
-        for j in f.hears:
-            if j not in seen:
-                fail(f"{source}: followers[{k}]", "hears", list(f.hears), f"robot {j} is not in the scenario")
-            if j == f.id:
-                fail(f"{source}: followers[{k}]", "hears", list(f.hears), f"robot {j} cannot hear from itself")
-    Graph.from_edges(
-        [f.id for f in followers],
-        leader.id,
-        [(j, f.id) for f in followers for j in f.hears],
-        where=f"{source}: followers",
-    )
+    leader = parse_leader(data, source, robot)
+    followers = parse_followers(data, source, robot, leader)
 
     gt = check_keys(data.get("gains", {}), (*LAWS, *_plugin_gain_tables(data.get("gains"), source)), f"{source}: gains")
     gain_types = {law: cls for law, (cls, _) in LAWS.items()}
@@ -440,7 +350,7 @@ def parse(data: dict, source: str) -> Scenario:
         rates,
         robot,
         leader,
-        tuple(followers),
+        followers,
         gains,
         plant,
         agent,
@@ -468,90 +378,3 @@ def read_text(name_or_path: str | Path) -> tuple[str, str]:
     if not path.exists():
         raise ScenarioError(f"{path}: no such scenario file (built-in scenarios: {', '.join(BUILTIN)})")
     return path.read_text(encoding="utf-8"), str(path)
-
-
-# ---------------------------------------------------------------- writing
-
-
-def _toml_value(v: Any) -> str:
-    if isinstance(v, bool):
-        return "true" if v else "false"
-    if isinstance(v, int):
-        return str(v)
-    if isinstance(v, float):
-        if math.isinf(v):
-            return "inf" if v > 0 else "-inf"
-        return repr(v)
-    if isinstance(v, str):
-        return json.dumps(v)  # JSON string escapes are valid TOML basic-string escapes
-    if isinstance(v, (list, tuple)):
-        return "[" + ", ".join(_toml_value(x) for x in v) + "]"
-    raise TypeError(f"cannot write {v!r} as TOML")
-
-
-def _toml_table(header: str, table: dict[str, Any]) -> list[str]:
-    lines = [f"[{header}]"] if header else []
-    lines += [f"{k} = {_toml_value(v)}" for k, v in table.items()]
-    return lines
-
-
-def dump_toml(s: Scenario) -> str:
-    """Write a scenario as TOML that :func:`parse` reads back to an equal scenario."""
-    out = [f"# formation-hil scenario (resolved from {s.source})", ""]
-    out += _toml_table(
-        "",
-        {
-            "name": s.name,
-            "description": s.description,
-            "duration_s": s.duration_s,
-            "seed": s.seed,
-            "controller": s.controller,
-        },
-    )
-    out += [""] + _toml_table("rates", as_table(s.rates))
-    out += [""] + _toml_table("plant", as_table(s.plant))
-    out += [""] + _toml_table("agent", as_table(s.agent))
-    out += ["", "# parameters every robot shares; a [leader] or [[followers]] table may override any of them"]
-    out += _toml_table("robot", as_table(s.robot))
-
-    def overrides(p: RobotParams) -> dict[str, Any]:
-        base = as_table(s.robot)
-        return {k: v for k, v in as_table(p).items() if base[k] != v}
-
-    out += [""] + _toml_table(
-        "leader",
-        {
-            "id": s.leader.id,
-            "initial_pose": s.leader.initial_pose,
-            **({"command": s.leader.command} if s.leader.command is not None else {}),
-            **overrides(s.leader.params),
-        },
-    )
-    out += _toml_table("leader.reference", as_table(s.leader.reference))
-    out += _toml_table("leader.tracking", as_table(s.leader.tracking))
-    for f in s.followers:
-        out += ["", "[[followers]]"]
-        out += _toml_table(
-            "",
-            {
-                "id": f.id,
-                "initial_pose": f.initial_pose,
-                "offset_m": f.offset_m,
-                "hears": f.hears,
-                **({"command": f.command} if f.command is not None else {}),
-                **overrides(f.params),
-            },
-        )
-    for law, gains in s.gains.items():
-        key = law if law.replace("-", "").replace("_", "").isalnum() else json.dumps(law)  # "module:Class" quoted
-        out += [""] + _toml_table(f"gains.{key}", as_table(gains))
-    net = s.network.as_table()
-    out += ["", "# injected network faults (all zero: none)"]
-    for channel in ("sensor", "actuation", "share"):
-        out += _toml_table(f"network.{channel}", net[channel])
-    for section in ("links", "outages"):
-        for row in net[section]:
-            out += ["", f"[[network.{section}]]"] + _toml_table("", row)
-    for row in process_faults_table(s.process_faults):
-        out += ["", "[[process_faults]]"] + _toml_table("", row)
-    return "\n".join(out) + "\n"

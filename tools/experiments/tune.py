@@ -350,14 +350,14 @@ def write_outputs(spec: TuneSpec, study, base: scenario_mod.Scenario, elapsed_s:
 
 def fragment(spec: TuneSpec, tuned: scenario_mod.Scenario) -> str:
     """``[gains.<law>]`` with the best gains: paste it into a scenario (and set the same budget)."""
-    from formation.scenario import _toml_table
+    from formation.scenario_toml import toml_table
 
     head = [
         f"# formation tune: best gains of {spec.controller} on {tuned.name}, objective {','.join(spec.objective)},",
         f"# train seeds {list(spec.train_seeds)}, |u| capped at {spec.budget_mps2:g} m/s^2 "
         f"([agent] max_accel_mps2 = {spec.budget_mps2:g} to run them as tuned)",
     ]
-    return "\n".join(head + _toml_table(f"gains.{spec.controller}", as_table(tuned.gains[spec.controller]))) + "\n"
+    return "\n".join(head + toml_table(f"gains.{spec.controller}", as_table(tuned.gains[spec.controller]))) + "\n"
 
 
 def all_laws(spec: TuneSpec) -> dict[str, dict[str, Any]]:
