@@ -11,8 +11,10 @@ A scenario's ``[[process_faults]]`` tables (beside the network faults of ``[netw
 
 The launcher (``formation run``, wall clock only: processes that stop in real time have no meaning
 against a clock the plant owns) applies them; the in-process simulation has no processes and
-ignores them. An agent restarted mid-run starts fresh: its fractional memory and adaptive gains
-begin from zero, as at the start of a run (no checkpoint).
+ignores them (``formation simulate``), and ``formation sweep`` varies them only with ``--clock
+wall`` (a spec's ``[[process_faults]]`` variants; an in-process or lockstep sweep refuses them).
+An agent restarted mid-run starts fresh: its fractional memory and adaptive gains begin from zero,
+as at the start of a run (no checkpoint).
 """
 
 from __future__ import annotations

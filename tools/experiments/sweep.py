@@ -52,6 +52,7 @@ class Point:
     seed: int
     faults: tuple[tuple[str, Any], ...]  # share-link settings (and stale_policy)
     outage: bool = False
+    process_faults: str = ""  # name of the spec's [[process_faults]] variant ("": the base's)
 
     @property
     def params(self) -> dict[str, Any]:
@@ -62,6 +63,8 @@ class Point:
         parts = [self.controller, f"seed{self.seed}"] + [f"{k}{v}" for k, v in self.faults]
         if self.outage:
             parts.append("outage")
+        if self.process_faults:
+            parts.append(f"pf-{self.process_faults}")
         text = "_".join(parts)
         digest = hashlib.sha1(text.encode()).hexdigest()[:6]
         return "".join(c if c.isalnum() or c in "-_." else "-" for c in text)[:100] + f"_{digest}"
@@ -76,16 +79,20 @@ class SweepSpec:
     seeds: tuple[int, ...]
     grids: tuple[dict[str, tuple[Any, ...]], ...]
     outage: dict[str, Any] | None
+    # [[process_faults]] variants: name -> the rows of the scenario's [[process_faults]] (wall clock)
+    process_faults: tuple[tuple[str, tuple[dict[str, Any], ...]], ...] = ()
 
     def points(self) -> list[Point]:
         seen: dict[Point, None] = {}
+        variants = [name for name, _ in self.process_faults] or [""]
         for grid in self.grids:
             keys = sorted(grid)
             for values in itertools.product(*(grid[k] for k in keys)):
                 faults = tuple(zip(keys, values))
-                for c in self.controllers:
-                    for seed in self.seeds:
-                        seen.setdefault(Point(c, seed, faults), None)
+                for variant in variants:
+                    for c in self.controllers:
+                        for seed in self.seeds:
+                            seen.setdefault(Point(c, seed, faults, process_faults=variant), None)
         if self.outage is not None:
             for c in self.controllers:
                 for seed in self.seeds:
@@ -102,7 +109,7 @@ def load_spec(path: Path) -> SweepSpec:
         raise ScenarioError(f"{where}: no such sweep spec") from None
     except tomllib.TOMLDecodeError as exc:
         raise ScenarioError(f"{where}: not valid TOML: {exc}") from None
-    known = ("base", "duration_s", "controllers", "seeds", "grids", "outage")
+    known = ("base", "duration_s", "controllers", "seeds", "grids", "outage", "process_faults")
     for k in data:
         if k not in known:
             fail(where, k, data[k], f"unknown key (known keys: {', '.join(known)})")
@@ -157,14 +164,54 @@ def load_spec(path: Path) -> SweepSpec:
             if k not in ("channel", "robot", "sender", "receiver", "start_s", "end_s"):
                 fail(w, k, outage[k], "unknown key (known: channel, robot, sender, receiver, start_s, end_s)")
         require("start_s" in outage and "end_s" in outage, w, "", outage, "needs start_s and end_s")
-    spec = SweepSpec(Path(path), base, duration, controllers, seeds, tuple(grids), outage)
+    variants = _process_fault_variants(data.get("process_faults"), where)
+    spec = SweepSpec(Path(path), base, duration, controllers, seeds, tuple(grids), outage, variants)
     # the base scenario must load, and the outage must be valid for it
     try:
         base_scenario = scenario_mod.load(base)
     except ScenarioError as exc:
         raise ScenarioError(f"{where}: base = {data.get('base')!r}: {exc}") from None
     point_scenario(base_scenario, spec, Point(controllers[0], seeds[0], (), outage=outage is not None))
+    for name, _ in variants:  # each variant's roles must be the base team's
+        point_scenario(base_scenario, spec, Point(controllers[0], seeds[0], (), process_faults=name))
     return spec
+
+
+def _process_fault_variants(raw: Any, where: str) -> tuple[tuple[str, tuple[dict[str, Any], ...]], ...]:
+    """``[[process_faults]]`` of a spec: tables ``name`` (unique) and ``faults`` (a list of
+    ``[[process_faults]]`` rows of a scenario; ``[]`` for none)."""
+    if raw is None:
+        return ()
+    if not isinstance(raw, list) or not raw:
+        fail(where, "process_faults", raw, "expected [[process_faults]] tables (name, faults)")
+    out: list[tuple[str, tuple[dict[str, Any], ...]]] = []
+    for n, v in enumerate(raw):
+        w = f"{where}: process_faults[{n}]"
+        if not isinstance(v, dict):
+            fail(w, "", v, "expected a table with name and faults")
+        for k in v:
+            if k not in ("name", "faults"):
+                fail(w, k, v[k], "unknown key (known: name, faults)")
+        require("name" in v and "faults" in v, w, "", v, "needs name and faults")
+        name = coerce(str, v["name"], w, "name")
+        require(
+            bool(name) and all(c.isalnum() or c in "-_." for c in name), w, "name", name, "letters, digits, - _ . only"
+        )
+        require(name not in [m for m, _ in out], w, "name", name, "used by another variant")
+        faults = v["faults"]
+        if not isinstance(faults, list) or not all(isinstance(f, dict) for f in faults):
+            fail(w, "faults", faults, "expected a list of [[process_faults]] tables ([] for none)")
+        out.append((name, tuple(dict(f) for f in faults)))
+    return tuple(out)
+
+
+def varies_process_faults(spec: SweepSpec, base: Scenario) -> str | None:
+    """Why the spec's runs need process faults (None: they need none): the base's or the spec's."""
+    if any(faults for _, faults in spec.process_faults):
+        return "its [[process_faults]] variants"
+    if base.process_faults and not spec.process_faults:
+        return f"the base scenario's [[process_faults]] ({base.source})"
+    return None
 
 
 def holds_results_of(out: Path, spec: SweepSpec) -> bool:
@@ -202,6 +249,12 @@ def point_scenario(base: Scenario, spec: SweepSpec, point: Point) -> Scenario:
         table["outages"] = [*table["outages"], dict(spec.outage)]
         net = parse_network(table, f"{spec.source}: outage", s.robot_ids)
     changes: dict[str, Any] = {"network": net}
+    if point.process_faults:
+        from formation.process_faults import parse_process_faults
+
+        rows = list(dict(spec.process_faults)[point.process_faults])
+        where = f"{spec.source}: process_faults {point.process_faults!r}: faults"
+        changes["process_faults"] = parse_process_faults(rows, where, s.robot_ids, s.leader.id)
     if policy is not None:
         changes["agent"] = dataclasses.replace(s.agent, stale_policy=policy)
     return dataclasses.replace(s, **changes)
@@ -318,6 +371,7 @@ def _finished(run_dir: Path, s: Scenario) -> dict[str, Any] | None:
 
 def row(point: Point, m: dict[str, Any]) -> dict[str, Any]:
     r: dict[str, Any] = {"point": point.id, "controller": point.controller, "seed": point.seed, "outage": point.outage}
+    r["process_faults"] = point.process_faults
     for k in (*GRID_KEYS, "stale_policy"):
         r[k] = point.params.get(k, "")
     for conv in ("paper", "integral"):
@@ -332,12 +386,14 @@ def summarise(rows: list[dict[str, Any]]) -> list[dict[str, Any]]:
     """Mean and standard deviation over seeds of every index, per controller and fault setting."""
     groups: dict[tuple, list[dict[str, Any]]] = {}
     for r in rows:
-        key = (r["controller"], r["outage"], *(r[k] for k in (*GRID_KEYS, "stale_policy")))
+        key = (r["controller"], r["outage"], r.get("process_faults", ""), *(r[k] for k in (*GRID_KEYS, "stale_policy")))
         groups.setdefault(key, []).append(r)
     out = []
     for key, rs in groups.items():
         entry: dict[str, Any] = {"controller": key[0], "outage": key[1], "seeds": len(rs)}
-        for k, v in zip((*GRID_KEYS, "stale_policy"), key[2:]):
+        if key[2]:
+            entry["process_faults"] = key[2]
+        for k, v in zip((*GRID_KEYS, "stale_policy"), key[3:]):
             if v != "":
                 entry[k] = v
         for k in (*(f"{i}_paper" for i in INDICES), "final_E"):
@@ -370,6 +426,12 @@ def run_sweep(
     out = Path(out)
     out.mkdir(parents=True, exist_ok=True)
     base = scenario_mod.load(spec.base)
+    needs = varies_process_faults(spec, base)
+    if needs and clock != "wall":
+        raise ScenarioError(
+            f"{spec.source}: {needs} need --clock wall (process faults are real-time events of a team of "
+            "processes: an in-process or lockstep run cannot apply them)"
+        )
     base_text = base.to_toml()
     points = spec.points()
     done: dict[Point, dict[str, Any]] = {}
