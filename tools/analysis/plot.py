@@ -48,39 +48,55 @@ def plot_E(run: Run, path: Path) -> Path:
     ax.set_xlabel("t (s)")
     ax.set_ylabel("E(t) (m)")
     ax.set_title(_title(run, "total formation error E(t), eq. (37)"), fontsize=10)
-    return _save(fig, path)
+    return save_figure(fig, path)
+
+
+def per_axis_figure(
+    t: np.ndarray,
+    values: np.ndarray,
+    robot_ids: tuple[int, ...] | list[int],
+    ylabels: tuple[str, str],
+    title: str,
+    *,
+    lw: float,
+    ncol: int,
+    title_size: float | None = None,
+):
+    """Two panels (index 0 and 1 of the last axis: x/y, or the two wheels), one line per robot, of
+    ``values`` (samples, robots, 2) against ``t`` (s). Returns the matplotlib figure."""
+    fig, axes = plt.subplots(2, 1, figsize=(8, 5), sharex=True)
+    for k, robot in enumerate(robot_ids):
+        for a, ax in enumerate(axes):
+            ax.plot(t, values[:, k, a], lw=lw, label=f"robot {robot}")
+    for ax, label in zip(axes, ylabels):
+        ax.set_ylabel(label)
+    axes[1].set_xlabel("t (s)")
+    axes[0].legend(fontsize=7, ncol=ncol)
+    axes[0].set_title(title, **({} if title_size is None else {"fontsize": title_size}))
+    return fig
 
 
 def plot_per_follower(run: Run, key: str, ylabels: tuple[str, str], what: str, path: Path) -> Path:
     """One panel per axis (x, y), one line per follower, of ``run.series[key]`` (samples, followers, 2)."""
-    values = run.array(key)
     t = run.time_s if key == "errors" else run.array("time_control")
-    fig, axes = plt.subplots(2, 1, figsize=(8, 5), sharex=True)
-    for k, robot in enumerate(run.follower_ids):
-        for a, ax in enumerate(axes):
-            ax.plot(t, values[:, k, a], lw=0.7, label=f"robot {robot}")
-    for ax, label in zip(axes, ylabels):
-        ax.set_ylabel(label)
-    axes[1].set_xlabel("t (s)")
-    axes[0].legend(fontsize=7, ncol=6)
-    axes[0].set_title(_title(run, what), fontsize=10)
-    return _save(fig, path)
+    title = _title(run, what)
+    fig = per_axis_figure(t, run.array(key), run.follower_ids, ylabels, title, lw=0.7, ncol=6, title_size=10)
+    return save_figure(fig, path)
 
 
 def plot_torques(run: Run, path: Path) -> Path:
     """Left and right wheel torques of every follower (the leader's are not the law's)."""
-    tau = run.array("torques")
-    t = run.array("time_control")
-    fig, axes = plt.subplots(2, 1, figsize=(8, 5), sharex=True)
-    for k, robot in enumerate(run.follower_ids):
-        for a, ax in enumerate(axes):
-            ax.plot(t, tau[:, k, a], lw=0.6, label=f"robot {robot}")
-    axes[0].set_ylabel("tau_left (N m)")
-    axes[1].set_ylabel("tau_right (N m)")
-    axes[1].set_xlabel("t (s)")
-    axes[0].legend(fontsize=7, ncol=6)
-    axes[0].set_title(_title(run, "wheel torques"), fontsize=10)
-    return _save(fig, path)
+    fig = per_axis_figure(
+        run.array("time_control"),
+        run.array("torques"),
+        run.follower_ids,
+        ("tau_left (N m)", "tau_right (N m)"),
+        _title(run, "wheel torques"),
+        lw=0.6,
+        ncol=6,
+        title_size=10,
+    )
+    return save_figure(fig, path)
 
 
 def plot_formation(run: Run, path: Path, moments: int = 6) -> Path:
@@ -110,10 +126,11 @@ def plot_formation(run: Run, path: Path, moments: int = 6) -> Path:
     shape = "; open circles: desired slots" if offsets is not None else ""
     ax.set_title(_title(run, f"paths and the formation at {moments} moments{shape}"), fontsize=10)
     ax.legend(fontsize=7, ncol=4, loc="upper left")
-    return _save(fig, path)
+    return save_figure(fig, path)
 
 
-def _save(fig, path: Path) -> Path:
+def save_figure(fig, path: Path) -> Path:
+    """Lay ``fig`` out, write it as a PNG at :data:`DPI` and close it (an open figure keeps its memory)."""
     fig.tight_layout()
     fig.savefig(path, dpi=DPI)
     plt.close(fig)

@@ -11,6 +11,7 @@ import matplotlib.pyplot as plt  # noqa: E402
 import numpy as np  # noqa: E402
 
 from formation.results import RunRecord  # noqa: E402
+from formation.tools.analysis.plot import per_axis_figure, save_figure  # noqa: E402
 
 
 def formation_snapshots(record: RunRecord, path: Path, moments: int = 6) -> Path:
@@ -38,46 +39,26 @@ def formation_snapshots(record: RunRecord, path: Path, moments: int = 6) -> Path
     ax.set_aspect("equal", adjustable="datalim")
     ax.set_title(f"{s.controller}: formation at several moments (dotted: desired shape)")
     ax.legend(fontsize=7, ncol=4, loc="upper left")
-    fig.tight_layout()
-    fig.savefig(path, dpi=120)
-    plt.close(fig)
-    return path
+    return save_figure(fig, path)
 
 
 def tracking_errors(record: RunRecord, path: Path) -> Path:
     """Fig. 5/8/11: e_x and e_y of every follower."""
     s = record.scenario
-    fig, axes = plt.subplots(2, 1, figsize=(8, 5), sharex=True)
-    for k, f in enumerate(s.followers):
-        for a, ax in enumerate(axes):
-            ax.plot(record.t, record.errors[:, k, a], lw=0.8, label=f"robot {f.id}")
-    axes[0].set_ylabel("e_x (m)")
-    axes[1].set_ylabel("e_y (m)")
-    axes[1].set_xlabel("t (s)")
-    axes[0].legend(fontsize=7, ncol=5)
-    axes[0].set_title(f"{s.controller}: formation tracking errors")
-    fig.tight_layout()
-    fig.savefig(path, dpi=120)
-    plt.close(fig)
-    return path
+    ids = [f.id for f in s.followers]
+    title = f"{s.controller}: formation tracking errors"
+    fig = per_axis_figure(record.t, record.errors, ids, ("e_x (m)", "e_y (m)"), title, lw=0.8, ncol=5)
+    return save_figure(fig, path)
 
 
 def torques(record: RunRecord, path: Path) -> Path:
     """Fig. 6/9/12: left and right wheel torques of every follower."""
     s = record.scenario
-    fig, axes = plt.subplots(2, 1, figsize=(8, 5), sharex=True)
-    for k, f in enumerate(s.followers):
-        for a, ax in enumerate(axes):
-            ax.plot(record.t_control, record.torques[:, k, a], lw=0.6, label=f"robot {f.id}")
-    axes[0].set_ylabel("tau_left (N m)")
-    axes[1].set_ylabel("tau_right (N m)")
-    axes[1].set_xlabel("t (s)")
-    axes[0].legend(fontsize=7, ncol=5)
-    axes[0].set_title(f"{s.controller}: wheel torques")
-    fig.tight_layout()
-    fig.savefig(path, dpi=120)
-    plt.close(fig)
-    return path
+    ids = [f.id for f in s.followers]
+    labels = ("tau_left (N m)", "tau_right (N m)")
+    title = f"{s.controller}: wheel torques"
+    fig = per_axis_figure(record.t_control, record.torques, ids, labels, title, lw=0.6, ncol=5)
+    return save_figure(fig, path)
 
 
 def compare_E(records: dict[str, RunRecord], path: Path) -> Path:
@@ -89,10 +70,7 @@ def compare_E(records: dict[str, RunRecord], path: Path) -> Path:
     ax.set_ylabel("E(t) (m)")
     ax.set_title("Total formation error E(t), eq. (37)")
     ax.legend()
-    fig.tight_layout()
-    fig.savefig(path, dpi=120)
-    plt.close(fig)
-    return path
+    return save_figure(fig, path)
 
 
 def paper_figures(records: dict[str, RunRecord], out: Path) -> list[Path]:

@@ -14,6 +14,7 @@ import matplotlib.pyplot as plt  # noqa: E402
 import numpy as np  # noqa: E402
 
 from formation.scenario import Scenario  # noqa: E402
+from formation.tools.analysis.plot import save_figure  # noqa: E402
 
 INDEX = "RMSE_paper"
 
@@ -69,10 +70,7 @@ def _index_plot(sel, key: str, xlabel: str, title: str, path: Path, decorate=Non
     ax.set_ylabel("RMSE of E(t) (m)")
     ax.set_title(f"{title} (mean +- std over seeds)")
     ax.legend(fontsize=8)
-    fig.tight_layout()
-    fig.savefig(path, dpi=120)
-    plt.close(fig)
-    return path
+    return save_figure(fig, path)
 
 
 def index_vs_delay(rows, base: Scenario, out: Path) -> Path | None:
@@ -138,11 +136,7 @@ def ge_heatmaps(rows, out: Path) -> list[Path]:
         ax.set_ylabel("r: bad -> good per message")
         ax.set_title(f"{c}: RMSE under Gilbert-Elliott burst loss")
         fig.colorbar(im, ax=ax, label="RMSE (m)")
-        fig.tight_layout()
-        path = out / f"ge_heatmap_{c}.png"
-        fig.savefig(path, dpi=120)
-        plt.close(fig)
-        paths.append(path)
+        paths.append(save_figure(fig, out / f"ge_heatmap_{c}.png"))
     return paths
 
 
@@ -164,11 +158,7 @@ def outage_E(rows, spec, out: Path) -> Path | None:
     ax.set_xlabel("t (s)")
     ax.set_ylabel("E(t) (m)")
     ax.legend(fontsize=8)
-    fig.tight_layout()
-    path = out / "outage_E.png"
-    fig.savefig(path, dpi=120)
-    plt.close(fig)
-    return path
+    return save_figure(fig, out / "outage_E.png")
 
 
 def all_figures(rows, spec, base: Scenario, out: Path) -> list[Path]:

@@ -11,6 +11,8 @@ import matplotlib
 matplotlib.use("Agg")
 import matplotlib.pyplot as plt  # noqa: E402
 
+from formation.tools.analysis.plot import save_figure  # noqa: E402
+
 from .tune import PENALTY  # noqa: E402
 
 COLOURS = {"soca": "tab:blue", "dsmc": "tab:orange", "adfoftsmc": "tab:green", "adfoftsmc-paper": "tab:red"}
@@ -50,10 +52,7 @@ def history(summary: dict[str, Any], path: Path) -> Path:
         f"{summary['controller']} on {summary['scenario']}, |u| <= {summary['budget_mps2']:g} m/s^2 (hollow: pruned)"
     )
     ax.legend(fontsize=8)
-    fig.tight_layout()
-    fig.savefig(path, dpi=120)
-    plt.close(fig)
-    return path
+    return save_figure(fig, path)
 
 
 def pareto(summaries: dict[str, dict[str, Any]], path: Path) -> Path:
@@ -82,10 +81,7 @@ def pareto(summaries: dict[str, dict[str, Any]], path: Path) -> Path:
     first = next(iter(summaries.values()))
     ax.set_title(f"Pareto fronts on {first['scenario']}, every law's |u| <= {first['budget_mps2']:g} m/s^2")
     ax.legend(fontsize=7)
-    fig.tight_layout()
-    fig.savefig(path, dpi=120)
-    plt.close(fig)
-    return path
+    return save_figure(fig, path)
 
 
 def trials_front(summary: dict[str, Any], names: tuple[str, str] = ("ise", "tv")) -> dict[str, Any]:
