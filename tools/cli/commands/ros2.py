@@ -10,6 +10,7 @@ import re
 import sys
 from collections.abc import Callable
 from pathlib import Path
+from typing import Any
 
 PROG = "formation ros2-fake-robot"
 BRIDGE_PROG = "formation bridge ros2"
@@ -106,23 +107,37 @@ def build_options(args: argparse.Namespace):
     )
 
 
-def _cmd_fake_robot(args: argparse.Namespace) -> int:
+def _run(prog: str, build: Callable[[], Any], run: Callable[[Any], int], bad_input: tuple[type[Exception], ...]) -> int:
+    """Build the options (a bad value or a missing ros2 extra: one line, exit 2), then run them (a
+    ROS-side session that fails: exit 1; any other failure of ours: its exit code)."""
     try:
-        opts = build_options(args)
-    except OptionError as exc:
-        print(f"{PROG}: {exc}", file=sys.stderr)
+        opts = build()
+    except bad_input as exc:
+        print(f"{prog}: {exc}", file=sys.stderr)
         return 2
     except ImportError as exc:
-        print(f"{PROG}: {exc} (install the ros2 extra: pip install 'formation-hil[ros2]')", file=sys.stderr)
+        print(f"{prog}: {exc} (install the ros2 extra: pip install 'formation-hil[ros2]')", file=sys.stderr)
         return 2
-    from formation.plant.ros2.fake_robot import run
+    from formation.errors import FormationError
     from formation.plant.ros2.session import SessionError
 
     try:
         return run(opts)
     except SessionError as exc:
-        print(f"{PROG}: {exc}", file=sys.stderr)
+        print(f"{prog}: {exc}", file=sys.stderr)
         return 1
+    except FormationError as exc:  # a bad scenario or robot id, a start that never came
+        print(f"{prog}: {exc}", file=sys.stderr)
+        return exc.exit_code
+
+
+def _cmd_fake_robot(args: argparse.Namespace) -> int:
+    def run(opts: Any) -> int:
+        from formation.plant.ros2.fake_robot import run
+
+        return run(opts)
+
+    return _run(PROG, lambda: build_options(args), run, (OptionError,))
 
 
 def build_bridge_options(args: argparse.Namespace):
@@ -162,26 +177,12 @@ def build_bridge_options(args: argparse.Namespace):
 def _cmd_bridge(args: argparse.Namespace) -> int:
     from formation.errors import BadInput
 
-    try:
-        opts = build_bridge_options(args)
-    except (OptionError, BadInput) as exc:
-        print(f"{BRIDGE_PROG}: {exc}", file=sys.stderr)
-        return 2
-    except ImportError as exc:
-        print(f"{BRIDGE_PROG}: {exc} (install the ros2 extra: pip install 'formation-hil[ros2]')", file=sys.stderr)
-        return 2
-    from formation.errors import FormationError
-    from formation.plant.ros2.bridge import main as bridge_main
-    from formation.plant.ros2.session import SessionError
+    def run(opts: Any) -> int:
+        from formation.plant.ros2.bridge import main
 
-    try:
-        return bridge_main(opts)
-    except SessionError as exc:
-        print(f"{BRIDGE_PROG}: {exc}", file=sys.stderr)
-        return 1
-    except FormationError as exc:  # a bad scenario or robot id, a start that never came
-        print(f"{BRIDGE_PROG}: {exc}", file=sys.stderr)
-        return exc.exit_code
+        return main(opts)
+
+    return _run(BRIDGE_PROG, lambda: build_bridge_options(args), run, (OptionError, BadInput))
 
 
 def _add_ros_options(p: argparse.ArgumentParser) -> None:
@@ -247,15 +248,7 @@ def register(sub) -> dict[str, Callable[[argparse.Namespace], int]]:
         "tokens follow rmw_zenoh (Jazzy 0.2.5); see docs/ros2.md. Ends on SIGINT/SIGTERM.",
     )
     p.add_argument("--robots", required=True, metavar="IDS", help="comma-separated robot ids, e.g. 3,4")
-    p.add_argument(
-        "--ros-domain",
-        type=int,
-        default=int(os.environ.get("ROS_DOMAIN_ID", "0") or 0),
-        metavar="N",
-        help="ROS domain id (default: $ROS_DOMAIN_ID or 0)",
-    )
-    p.add_argument("--ros-namespace-pattern", default="robot{id}", metavar="PATTERN", help="default robot{id}")
-    p.add_argument("--twist", choices=["plain", "stamped"], default="plain", help="cmd_vel type: Twist or TwistStamped")
+    _add_ros_options(p)
     p.add_argument(
         "--connect",
         action="append",
@@ -274,7 +267,6 @@ def register(sub) -> dict[str, Callable[[argparse.Namespace], int]]:
         help="world poses at power-on (m, m, rad): the robots then also publish their true world pose "
         "(PoseStamped, frame world) on --mocap-topic, as motion capture would",
     )
-    p.add_argument("--mocap-topic", default="mocap_pose", metavar="NAME", help="default mocap_pose (in the namespace)")
     p.add_argument("--cmd-timeout", type=float, default=0.5, metavar="S", help="brake after S s without cmd_vel")
     p.add_argument("--odom-hz", type=float, default=30.0, metavar="HZ")
     p.add_argument("--physics-hz", type=float, default=200.0, metavar="HZ")
