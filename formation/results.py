@@ -4,6 +4,11 @@ The in-process simulation, the networked monitor and the launcher (from the plan
 fill a :class:`RunRecord` the same way, so their outputs have one schema:
 :meth:`RunRecord.add_ground_truth` per sensor instant (the formation errors are computed here) and
 :meth:`RunRecord.add_control` per control tick.
+
+Rows are stored in preallocated float64 arrays (:class:`Rows`) sized from the schedule, not in lists
+of small arrays: a long networked run's monitor holds the record for the whole run, and a list of
+(6, 5) arrays costs about twice its data in object headers (9.2 MB per simulated minute of
+``paper-100hz`` against 3.9 MB of data).
 """
 
 from __future__ import annotations
@@ -20,6 +25,7 @@ from . import metrics
 from .formation_error import FormationGeometry
 from .hardware_report import hardware_report
 from .scenario import Scenario
+from .schedule import Schedule
 from .team import ControlStep
 
 # E(t) has settled once it stays within this fraction of its initial value.
@@ -35,6 +41,36 @@ def finite_or_null(value: Any) -> Any:
     if isinstance(value, (list, tuple)):
         return [finite_or_null(v) for v in value]
     return value
+
+
+class Rows:
+    """Rows of one shape, appended one at a time into a float64 array that grows by doubling.
+
+    ``capacity`` is the expected number of rows (from the schedule): a run that stays within it
+    never copies. ``np.empty`` only reserves the memory; pages are touched as rows are written, so
+    an oversized capacity costs address space, not RSS.
+    """
+
+    __slots__ = ("data", "n")
+
+    def __init__(self, shape: tuple[int, ...], capacity: int = 0) -> None:
+        self.data = np.empty((max(1, int(capacity)), *shape), dtype=float)
+        self.n = 0
+
+    def __len__(self) -> int:
+        return self.n
+
+    def append(self, row: Any) -> None:
+        if self.n == len(self.data):
+            grown = np.empty((2 * len(self.data), *self.data.shape[1:]), dtype=float)
+            grown[: self.n] = self.data[: self.n]
+            self.data = grown
+        self.data[self.n] = row
+        self.n += 1
+
+    def array(self) -> np.ndarray:
+        """The rows so far, as a (rows, *shape) array of its own (the buffer is released by the caller)."""
+        return self.data[: self.n].copy()
 
 
 @dataclass
@@ -56,6 +92,26 @@ class RunRecord:
     def empty(cls, scenario: Scenario) -> RunRecord:
         return cls(scenario, geometry=FormationGeometry(scenario))
 
+    def _buffers(self) -> dict[str, Rows]:
+        """The row buffers of a record being filled (made on the first row, sized from the schedule)."""
+        rows = self.__dict__.get("_rows")
+        if rows is None:
+            sched = Schedule.of(self.scenario)
+            n_r, n_f = len(self.scenario.robot_ids), len(self.scenario.followers)
+            samples, ticks = sched.sensor_samples + 1, sched.ticks + 1
+            rows = {
+                "t": Rows((), samples),
+                "states": Rows((n_r, 5), samples),
+                "errors": Rows((n_f, 2), samples),
+                "t_control": Rows((), ticks),
+                "torques": Rows((n_r, 2), ticks),
+                "u": Rows((n_f, 2), ticks),
+                "S": Rows((n_f, 2), ticks),
+                "rho": Rows((n_f, 2), ticks),
+            }
+            self.__dict__["_rows"] = rows
+        return rows
+
     @classmethod
     def from_ground_truth(cls, scenario: Scenario, t: Sequence[float], states: Sequence[np.ndarray]) -> RunRecord:
         """A finished record of the true states alone (no control rows): ``states`` in scenario order."""
@@ -64,32 +120,47 @@ class RunRecord:
             record.add_ground_truth(float(t_s), st)
         return record.finish()
 
+    def so_far(self, name: str) -> np.ndarray:
+        """The rows of ``name`` ("t", "states", "errors", "t_control", "torques", "u", "S", "rho")
+        added so far, as an array (a view: valid until the next row; before or after :meth:`finish`)."""
+        rows = self.__dict__.get("_rows")
+        if rows is None:
+            return np.asarray(getattr(self, name), dtype=float)
+        buffer = rows[name]
+        return buffer.data[: buffer.n]
+
     def add_ground_truth(self, t: float, states: np.ndarray) -> np.ndarray:
         """One sensor instant ``t`` (s): every robot's true state (scenario order); returns the errors e_i, m."""
         if self.geometry is None:
             self.geometry = FormationGeometry(self.scenario)
         states = np.array(states, copy=True)
         errors = self.geometry.errors(states[:, :2])
-        self.t.append(t)
-        self.states.append(states)
-        self.errors.append(errors)
+        rows = self._buffers()
+        rows["t"].append(t)
+        rows["states"].append(states)
+        rows["errors"].append(errors)
         return errors
 
     def add_control(self, t: float, torques: np.ndarray, u: np.ndarray, S: np.ndarray, rho: np.ndarray) -> None:
         """One control tick ``t`` (s): applied torques of every robot (N m), and per follower (scenario
         order) the commanded head acceleration u (m/s^2), the sliding variable S and the gains rho."""
-        self.t_control.append(t)
-        self.torques.append(np.array(torques))
-        self.u.append(np.array(u))
-        self.S.append(np.array(S))
-        self.rho.append(np.array(rho))
+        rows = self._buffers()
+        rows["t_control"].append(t)
+        rows["torques"].append(torques)
+        rows["u"].append(u)
+        rows["S"].append(S)
+        rows["rho"].append(rho)
 
     def add_control_steps(self, t: float, torques: np.ndarray, steps: Sequence[ControlStep]) -> None:
         """:meth:`add_control` from the followers' :class:`ControlStep` of the tick (scenario order)."""
         self.add_control(t, torques, [s.u for s in steps], [s.S for s in steps], [s.rho for s in steps])
 
     def finish(self) -> RunRecord:
-        """Turn the lists into arrays (call once, when the run is over)."""
+        """Turn the rows into arrays (call once, when the run is over)."""
+        rows = self.__dict__.pop("_rows", None)
+        if rows is not None:
+            for name, buffer in rows.items():
+                setattr(self, name, buffer.array())
         n_r, n_f = len(self.scenario.robot_ids), len(self.scenario.followers)
         shapes = {
             "states": (n_r, 5),

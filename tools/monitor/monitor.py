@@ -316,8 +316,8 @@ class Monitor:
                 own = dict(self.shell.bus.rejected)
                 if sum(own.values()) > self._rejected_seen.get("monitor", 0):
                     self._on_diag("monitor", {"rejected": own})
-                if not items:  # idle: send what is buffered (busy, the recorder batches by itself)
-                    self.recorder.flush()
+                if not items:  # idle: rows wait at most the recorder's flush interval (busy, it batches itself)
+                    self.recorder.send_due()
             if self.shell.clock == "wall" and time.time() > end_wall:
                 missing = (sched.end_sensor_step - self.next_sample_step) // sched.sensor_steps
                 log.warning("monitor: run over with %d sensor instants not yet complete", missing)

@@ -345,6 +345,18 @@ class TeamRecorder:
         else:
             self.log_event(t_s, f"process {role} down during the run", "WARN")
 
+    def send_due(self) -> None:
+        """Send the buffered rows if ``flush_interval_s`` of wall time passed since the last send.
+
+        For a caller that is idle (no rows coming): rows do not wait longer than the interval, and a
+        file-only recorder still writes large chunks. Flushing on every idle moment instead (a
+        lockstep monitor is idle between most steps) made chunks of a few rows: the file sink keeps
+        a manifest entry per chunk in memory (+22 MB per simulated minute of paper-100hz) and the
+        file was three times larger."""
+        with self._lock:
+            if not self._closed and time.monotonic() - self._last_send >= self.flush_interval_s:
+                self._send_all()
+
     def flush(self) -> None:
         """Send every buffered row to the sinks now (does not wait for the sinks to write them)."""
         with self._lock:

@@ -52,22 +52,22 @@ def test_complete_instants_become_rows_and_the_record_is_written(s, tmp_path):
     ids = s.robot_ids
     followers = [f.id for f in s.followers]
     mon._take([_sensor(r, 0, 0.1 * r) for r in ids[:-1]])  # one sample missing: no row yet
-    assert len(mon.record.t) == 0
+    assert len(mon.record.so_far("t")) == 0
     mon._take([_sensor(ids[-1], 0, 0.6), *(_sensor(r, 10, 0.2 * r) for r in ids)])
-    assert mon.record.t == [0.0, 0.01] and mon.complete
+    assert mon.record.so_far("t").tolist() == [0.0, 0.01] and mon.complete
     mon._take([_cmd(r, 0) for r in ids])  # a share tick: waits for the followers' shares too
-    assert mon.record.t_control == []
+    assert mon.record.so_far("t_control").tolist() == []
     mon._take([_share(r, 0) for r in followers] + [_cmd(r, 10) for r in ids])
-    assert mon.record.t_control == [0.0]  # share_hz = control_hz: tick 1 waits for its shares too
+    assert mon.record.so_far("t_control").tolist() == [0.0]  # share_hz = control_hz: tick 1 waits for its shares too
     mon._take([_share(r, 10) for r in followers])
-    assert mon.record.t_control == [0.0, 0.01]
+    assert mon.record.so_far("t_control").tolist() == [0.0, 0.01]
     m = mon.finish(tmp_path)
     assert m["samples"] == 2 and (tmp_path / "metrics.json").exists()
     rec = mon.record
     ref = RunRecord.empty(s)
     for t, states in zip(rec.t, rec.states):
         ref.add_ground_truth(t, states)
-    np.testing.assert_array_equal(rec.errors, np.array(ref.errors))
+    np.testing.assert_array_equal(rec.errors, ref.finish().errors)
     np.testing.assert_array_equal(rec.torques[0][:, 0], np.array(ids, float))
     np.testing.assert_array_equal(rec.S[0][:, 0], np.array(followers, float))
     assert m["monitor"]["incomplete_samples"] == 0 and m["monitor"]["rejected"] == {}
