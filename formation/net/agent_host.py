@@ -23,23 +23,21 @@ subscription received it) and hands each arrival to its agent's loop.
 from __future__ import annotations
 
 import logging
-import threading
 import time
-from collections import deque
 from collections.abc import Callable, Sequence
 from typing import Any
 
 from formation.errors import LockstepTimeout
 
-from .control_loop import ControlCore, ControlLoop
-from .inbox import Arrival, Kind
+from .control_loop import ControlCore, ControlLoop, run_on_clock
+from .inbox import Arrival, Inbox, Kind
 from .shell import ProcessShell
 from .wire import Envelope
 
 log = logging.getLogger("formation.net.agent_host")
 
 
-class HostInbox:
+class HostInbox(Inbox):
     """Arrivals of several loops, tagged with the loop's index, queued for one main thread.
 
     The shell's inbox interface (``put``, ``handler``, ``drain``, ``stop``, ``stopped``), so it can
@@ -47,17 +45,8 @@ class HostInbox:
     ``handler`` its subscriptions use.
     """
 
-    def __init__(self) -> None:
-        self._cond = threading.Condition()
-        self._items: deque[tuple[int, Arrival]] = deque()
-        self.stopped = False
-        self._want = 1
-
     def put_for(self, index: int, kind: Kind, env: Envelope | None, fields: dict[str, Any], sender: int | None) -> None:
-        with self._cond:
-            self._items.append((index, Arrival(kind, sender, env, fields, time.time())))
-            if len(self._items) >= self._want:
-                self._cond.notify()
+        self._append((index, Arrival(kind, sender, env, fields, time.time())))
 
     def put(self, kind: Kind, envelope: Envelope | None, fields: dict[str, Any], sender: int | None = None) -> None:
         self.put_for(-1, kind, envelope, fields, sender)
@@ -68,25 +57,9 @@ class HostInbox:
     def view(self, index: int) -> _InboxView:
         return _InboxView(self, index)
 
-    def stop(self) -> None:
-        with self._cond:
-            self.stopped = True
-            self._cond.notify_all()
-
-    def drain(self, timeout: float | None, want: int = 1) -> list[tuple[int, Arrival]]:
+    def drain(self, timeout: float | None, want: int = 1) -> list[tuple[int, Arrival]]:  # type: ignore[override]
         """Everything queued, as (loop index, arrival); waits up to ``timeout`` s for ``want`` items."""
-        with self._cond:
-            if len(self._items) < want and not self.stopped and timeout is not None and timeout > 0:
-                self._want = max(1, want)
-                deadline = time.monotonic() + timeout
-                while len(self._items) < self._want and not self.stopped:
-                    left = deadline - time.monotonic()
-                    if left <= 0 or not self._cond.wait(left):
-                        break
-                self._want = 1
-            items = list(self._items)
-            self._items.clear()
-            return items
+        return self._take(timeout, want)
 
 
 class _InboxView:
@@ -132,15 +105,9 @@ class AgentHost:
         for role in self.roles:
             if role != self.shell.role:  # the shell declares its own role's token in wait_start
                 self.shell.bus.declare_alive_as(role)
-        start = self.shell.wait_start()
-        if start is None:
-            return 0
-        if self.shell.clock == "lockstep":
-            self.run_lockstep()
-        else:
-            self.run_wall(start.t0_wall_s)
-        for loop in self.loops:  # one line per hosted agent, as a process of its own writes it
-            log.info("%s done: %d ticks (%s)", loop.role, loop.ticks_done, self.shell.stop_reason or "end of run")
+        if run_on_clock(self.shell, self.run_lockstep, self.run_wall):
+            for loop in self.loops:  # one line per hosted agent, as a process of its own writes it
+                log.info("%s done: %d ticks (%s)", loop.role, loop.ticks_done, self.shell.stop_reason or "end of run")
         return 0
 
     def run_lockstep(self) -> None:

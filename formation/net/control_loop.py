@@ -17,7 +17,7 @@ from __future__ import annotations
 import logging
 import time
 from collections import deque
-from collections.abc import Iterable
+from collections.abc import Callable, Iterable
 from typing import Any, Protocol
 
 from formation.errors import Diverged, LockstepTimeout
@@ -48,6 +48,19 @@ class ControlCore(Protocol):
     def step(self, step: int) -> ControlStep: ...
 
     def diagnostics(self) -> dict[str, Any]: ...
+
+
+def run_on_clock(shell: ProcessShell, run_lockstep: Callable[[], None], run_wall: Callable[[float], None]) -> bool:
+    """Wait for the start, then run on the shell's clock (``run_wall`` gets the start's t0, epoch s).
+    False when the process stopped before a start came (nothing ran)."""
+    start = shell.wait_start()
+    if start is None:
+        return False
+    if shell.clock == "lockstep":
+        run_lockstep()
+    else:
+        run_wall(start.t0_wall_s)
+    return True
 
 
 class ControlLoop:
@@ -312,12 +325,6 @@ class ControlLoop:
         return {"diverged": d, "events": [*self.core.diagnostics().get("events", []), event]}
 
     def run(self) -> int:
-        start = self.shell.wait_start()
-        if start is None:
-            return 0
-        if self.shell.clock == "lockstep":
-            self.run_lockstep()
-        else:
-            self.run_wall(start.t0_wall_s)
-        log.info("%s done: %d ticks (%s)", self.role, self.ticks_done, self.shell.stop_reason or "end of run")
+        if run_on_clock(self.shell, self.run_lockstep, self.run_wall):
+            log.info("%s done: %d ticks (%s)", self.role, self.ticks_done, self.shell.stop_reason or "end of run")
         return 0

@@ -52,8 +52,11 @@ class Inbox:
         self._want = 1  # wake the main thread once this many items are queued
 
     def put(self, kind: Kind, envelope: Envelope | None, fields: dict[str, Any], sender: int | None = None) -> None:
+        self._append(Arrival(kind, sender, envelope, fields, time.time()))
+
+    def _append(self, item: Any) -> None:
         with self._cond:
-            self._items.append(Arrival(kind, sender, envelope, fields, time.time()))
+            self._items.append(item)
             if len(self._items) >= self._want:
                 self._cond.notify()
 
@@ -72,6 +75,9 @@ class Inbox:
         A lockstep loop that knows it needs n more messages passes ``want=n`` and is woken once, not
         n times: on two cores, the wake-ups of eight processes are most of a lockstep tick's cost.
         """
+        return self._take(timeout, want)
+
+    def _take(self, timeout: float | None, want: int) -> list[Any]:
         with self._cond:
             if len(self._items) < want and not self.stopped and timeout is not None and timeout > 0:
                 self._want = max(1, want)
