@@ -24,6 +24,7 @@ import threading
 import time
 from collections import Counter
 from collections.abc import Callable
+from typing import Any
 
 from . import bridge_cdr, bridge_frames, rmw
 from .bridge_frames import HeadState, Pose2D
@@ -82,14 +83,22 @@ class Ros2RobotLink:
 
     # -- inputs (Zenoh threads) --------------------------------------------------------------
 
-    def _on_odom(self, payload: bytes, attachment: rmw.Attachment) -> None:
+    def _decoded(self, payload: bytes, decode: Callable[[bytes], Any], topic: str) -> Any:
+        """``decode(payload)`` with a valid orientation, counted as ``<topic>_received``; a malformed
+        payload is counted as ``<topic>_malformed`` and gives None."""
         try:
-            sample = bridge_cdr.decode_odometry(payload)
-            _check_quaternion(sample.qx, sample.qy, sample.qz, sample.qw)
+            msg = decode(payload)
+            _check_quaternion(msg.qx, msg.qy, msg.qz, msg.qw)
         except bridge_cdr.CdrError:
-            self.counters["odom_malformed"] += 1
+            self.counters[f"{topic}_malformed"] += 1
+            return None
+        self.counters[f"{topic}_received"] += 1
+        return msg
+
+    def _on_odom(self, payload: bytes, attachment: rmw.Attachment) -> None:
+        sample = self._decoded(payload, bridge_cdr.decode_odometry, "odom")
+        if sample is None:
             return
-        self.counters["odom_received"] += 1
         if self.pose_source == "odom":
             state = bridge_frames.head_state_from_odom(sample, self.origin, self.head_offset_m)
             self._set_state(state)
@@ -98,13 +107,9 @@ class Ros2RobotLink:
                 self._last_twist = (sample.vx, sample.wz)
 
     def _on_mocap(self, payload: bytes, attachment: rmw.Attachment) -> None:
-        try:
-            pose = bridge_cdr.decode_pose_stamped(payload)
-            _check_quaternion(pose.qx, pose.qy, pose.qz, pose.qw)
-        except bridge_cdr.CdrError:
-            self.counters["mocap_malformed"] += 1
+        pose = self._decoded(payload, bridge_cdr.decode_pose_stamped, "mocap")
+        if pose is None:
             return
-        self.counters["mocap_received"] += 1
         with self._lock:
             twist = self._last_twist
         if twist is None:  # no velocity yet: wait for the first odometry
