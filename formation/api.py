@@ -77,6 +77,7 @@ def run(
     tls_dir: Path | str | None = None,
     bridge_cmd: str | None = None,
     fake_robots: bool = False,
+    agents_per_process: int | None = None,
 ) -> Path:
     """Run the team as processes over Zenoh on 127.0.0.1 (``formation run``); returns the run directory.
 
@@ -87,6 +88,7 @@ def run(
     holding the run's certificates): mutual TLS and the access policy on every link (docs/security.md).
     ``bridge``: robots driven by a bridge (role ``plant/<ids>``); ``bridge_cmd="ros2"`` starts it here
     (``formation bridge ros2``), ``fake_robots`` also ROS-free fake TurtleBot3s for it (docs/robots.md).
+    ``agents_per_process``: followers hosted by each agent process (None: chosen from the team's size).
     """
     from .tools.launcher.launcher import Launcher, default_out
 
@@ -107,6 +109,7 @@ def run(
         tls_dir=Path(tls_dir) if tls_dir is not None else None,
         bridge_cmd=bridge_cmd,
         fake_robots=fake_robots,
+        agents_per_process=agents_per_process,
     )
     code = launcher.run()
     if code == EXIT_INTERRUPTED:

@@ -202,9 +202,12 @@ class RunOptions:
     tls_dir: Path | None = None  # the run's certificates, made beforehand
     bridge_cmd: str | None = None  # "ros2": the launcher spawns the bridge of the --bridge robots itself
     fake_robots: bool = False  # with bridge_cmd ros2: also ROS-free fake TurtleBot3s for it (a rehearsal)
+    agents_per_process: int | None = None  # followers per agent process (None: chosen from the team's size)
 
     def __post_init__(self) -> None:
         check_clock(self.clock)
+        if self.agents_per_process is not None and self.agents_per_process < 1:
+            raise BadInput(f"--agents-per-process {self.agents_per_process}: must be at least 1")
         if self.bridge_cmd is not None and not self.bridge:
             raise BadInput(f"--bridge-cmd {self.bridge_cmd}: give the robots it drives with --bridge IDS")
         if self.fake_robots and self.bridge_cmd != "ros2":

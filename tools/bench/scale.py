@@ -95,6 +95,7 @@ def run_team(
         recording=RecordingOptions(enabled=False),
         agents_per_process=agents_per_process,
         topology=topology,
+        pace_check=False,  # the bench measures what a run the pre-flight check would refuse does
     )
     spies: dict[str, Any] = {}
 

@@ -264,6 +264,14 @@ def add_run_arguments(p: argparse.ArgumentParser) -> None:
         "(fresh memory and gains) instead of ending the run (wall clock only)",
     )
     p.add_argument(
+        "--agents-per-process",
+        type=int,
+        default=None,
+        metavar="N",
+        help="followers hosted by each agent process (default: one each while the team fits in 8 "
+        "processes, else as many as keep it at 8: 100 followers -> 5 processes of 20)",
+    )
+    p.add_argument(
         "--overwrite", action="store_true", help="clear a non-empty --out DIR first (without it, one is refused)"
     )
     add_recording_options(p)
@@ -381,6 +389,7 @@ def run_options(args: argparse.Namespace) -> RunOptions:
         tls_dir=args.tls_dir,
         bridge_cmd=getattr(args, "bridge_cmd", None),
         fake_robots=getattr(args, "fake_robots", False),
+        agents_per_process=getattr(args, "agents_per_process", None),
     )
 
 

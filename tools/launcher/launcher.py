@@ -107,16 +107,19 @@ class Launcher:
         tls_dir: Path | None = None,
         bridge_cmd: str | None = None,
         fake_robots: bool = False,
+        pace_check: bool = True,
     ):
         """``extra_args``: more command-line arguments per role (``agent/3``) or kind (``agent``);
         ``lockstep_timeout_s`` (None: the processes' default) and ``recording`` (None: the default,
         a file) become every child's, respectively the monitor's, arguments. ``agents_per_process``
         (None: chosen from the team's size, see grouping.py) and ``topology`` ("mesh": peers that all
         listen; "router": the launcher's session is a router and the children its clients; None:
-        chosen from the number of processes)."""
+        chosen from the number of processes). ``pace_check=False`` skips the pre-flight refusal of a
+        wall-clock run this machine cannot pace (``formation bench scale`` measures such runs)."""
         self.scenario = scenario
         self.out = Path(out)
         self.clock = clock
+        self.pace_check = pace_check
         self.namespace = namespace or f"run-{uuid.uuid4().hex[:8]}"
         self.echo = echo
         self.extra_args = extra_args or {}
@@ -327,7 +330,8 @@ class Launcher:
 
     # ------------------------------------------------------------ the run
     def run(self) -> int:
-        check_pacing(self.scenario, self.clock, len(self.roles()), self.say)  # refuse what cannot be paced
+        if self.pace_check:  # refuse what cannot be paced (processes as grouped)
+            check_pacing(self.scenario, self.clock, len(self.roles()), self.say)
         check_out_dir(self.out)
         if self._port_given:
             check_port_free(self.port)

@@ -6,8 +6,12 @@ control, on two cores). So the launcher asks first. The CPU one control tick cos
 
     compute  (measured here: a few hundred in-process ticks of this scenario, its laws and the
               physics steps of one control period, CPU time of this process)
-  + transport (known: every process's share of Zenoh callbacks, message encoding and loop wake-ups,
-              NETWORK_CPU_PER_PROCESS_TICK_S per process and tick)
+  + transport (known, per tick: NETWORK_CPU_PER_PROCESS_TICK_S per process, for its loop's wake-ups,
+              its session and its threads, plus CPU_PER_PUBLICATION_S per message the team publishes,
+              for its encoding, its deliveries and every receiver's decoding and queueing)
+
+Processes are counted as the launcher groups them (several agents per process for large teams), and
+messages from the scenario's rates (every robot's sensor sample, command and share).
 
 and the load is that times ``control_hz``, over the cores this process may use. Above
 :data:`REFUSE_LOAD` the run is refused (the cores are not enough even with perfect scheduling);
@@ -26,10 +30,16 @@ from dataclasses import dataclass
 from formation.errors import BadInput, FormationError
 from formation.scenario import Scenario
 
-# Measured on the 2-core development machine (2026-12, loaded: load average about 5): `formation run
-# --duration 5` minus `--duration 1` of paper-100hz used 2.56 s of CPU for 400 ticks in all eight
-# processes, 6.4 ms a tick, of which 0.8 ms is the in-process compute: about 0.7 ms per process and tick.
-NETWORK_CPU_PER_PROCESS_TICK_S = 0.7e-3
+from .grouping import OTHER_PROCESSES  # plant, leader, monitor
+
+# Fitted to `formation bench loop --profile` (docs/benchmarks.md, 2-core development machine, wall
+# clock, CPU of every process and thread counted from the run's start): the paper team (6 robots, 8
+# processes, 18 publications a tick) costs 6.1 ms a tick in all, a 20-robot team in the same 8
+# processes (4 agents each, 60 publications) 10.9 ms; the in-process compute of one tick
+# (compute_cost_s) is 0.38 and 1.10 ms. The two equations 8 p + 18 m = 5.72 ms and 8 p + 60 m = 9.80 ms
+# give m = 0.097 ms per publication and p = 0.50 ms per process and tick.
+NETWORK_CPU_PER_PROCESS_TICK_S = 0.50e-3
+CPU_PER_PUBLICATION_S = 0.097e-3
 CALIBRATION_TICKS = 200  # measured ticks (after WARMUP_TICKS): 0.05-0.2 s of CPU for the built-ins
 WARMUP_TICKS = 20
 WARN_LOAD = 0.5  # fraction of the cores
@@ -45,6 +55,7 @@ class Pacing:
     cores: int
     compute_s_per_tick: float  # in-process: laws and physics of one control period, CPU s
     transport_s_per_tick: float  # every process's messaging share, CPU s
+    messages_per_tick: float = 0.0  # publications of the whole team per control tick
 
     @property
     def cpu_s_per_tick(self) -> float:
@@ -66,10 +77,21 @@ class Pacing:
         rates = tuple(r for r in range(1, scenario.rates.physics_hz + 1) if scenario.rates.physics_hz % r == 0)
         lower = self.fastest_rate_hz(tuple(r for r in rates if r < self.control_hz))
         rate_fix = f"lower control_hz (this machine paces about {lower} Hz)" if lower else "lower control_hz"
+        followers = len(scenario.followers)
+        if self.processes > OTHER_PROCESSES + 1 and followers > 1:
+            # every agent in one process: the fewest processes the team can have
+            fewest = dataclasses.replace(
+                self,
+                processes=OTHER_PROCESSES + 1,
+                transport_s_per_tick=self.transport_s_per_tick
+                - (self.processes - OTHER_PROCESSES - 1) * NETWORK_CPU_PER_PROCESS_TICK_S,
+            )
+            if fewest.load <= REFUSE_LOAD:
+                rate_fix += f", or fewer processes (--agents-per-process {followers}: {fewest.processes} processes)"
         return (
             f"{self.control_hz} Hz control in wall-clock time needs ~{per_tick_ms:.1f} ms CPU per tick "
-            f"({self.processes} processes), this machine has {budget_ms:.1f} ms ({self.cores} cores): "
-            f"use --clock lockstep, or {rate_fix}"
+            f"({self.processes} processes, {self.messages_per_tick:g} messages), this machine has "
+            f"{budget_ms:.1f} ms ({self.cores} cores): use --clock lockstep, or {rate_fix}"
         )
 
 
@@ -101,15 +123,24 @@ def compute_cost_s(scenario: Scenario, ticks: int = CALIBRATION_TICKS) -> float:
         return 0.0
 
 
+def messages_per_tick(scenario: Scenario) -> float:
+    """Publications of the team per control tick: every robot's sensor samples (sensor_hz), its
+    command (control_hz) and its share (share_hz), over control_hz."""
+    r = scenario.rates
+    return len(scenario.robot_ids) * (r.sensor_hz + r.control_hz + r.share_hz) / r.control_hz
+
+
 def estimate(scenario: Scenario, processes: int, cores: int | None = None, compute_s: float | None = None) -> Pacing:
-    """The pacing estimate; ``compute_s`` (CPU s per tick) skips the calibration when known."""
+    """The pacing estimate for ``processes`` processes (as grouped); ``compute_s`` (CPU s per tick)
+    skips the calibration when known."""
+    messages = messages_per_tick(scenario)
     return Pacing(
         control_hz=scenario.rates.control_hz,
         processes=processes,
         cores=cores or available_cores(),
+        messages_per_tick=messages,
         compute_s_per_tick=compute_cost_s(scenario) if compute_s is None else compute_s,
-        # per process, or per robot when agents share a process (their messages cost all the same)
-        transport_s_per_tick=max(processes, len(scenario.robot_ids) + 2) * NETWORK_CPU_PER_PROCESS_TICK_S,
+        transport_s_per_tick=processes * NETWORK_CPU_PER_PROCESS_TICK_S + messages * CPU_PER_PUBLICATION_S,
     )
 
 

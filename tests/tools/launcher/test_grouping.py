@@ -49,3 +49,28 @@ def test_robot_ranges():
     for bad in ("1-", "3-1", "a", "1,1"):
         with pytest.raises(BadInput, match="--robots"):
             robot_ranges(bad, "--robots")
+
+
+def test_run_agents_per_process_reaches_the_launcher_and_the_pre_flight_counts_its_processes(monkeypatch, tmp_path):
+    """``formation run --agents-per-process N``: the option, the launcher's groups, and the number
+    of processes the pre-flight check is given (as grouped, not one per robot)."""
+    from formation import api
+    from formation.tools.cli.main import build_parser
+    from formation.tools.cli.options import run_options
+    from formation.tools.launcher import launcher as launcher_mod
+
+    args = build_parser().parse_args(["run", "--scenario", "paper-100hz", "--agents-per-process", "3"])
+    options = run_options(args)
+    assert options.agents_per_process == 3
+    checked = []
+
+    def fake_check(scenario, clock, processes, say=print, pacing=None):
+        checked.append(processes)
+        raise SystemExit(0)  # stop before anything starts
+
+    monkeypatch.setattr(launcher_mod, "check_pacing", fake_check)
+    try:
+        api.run(options.scenario.load(), tmp_path / "run", "wall", agents_per_process=options.agents_per_process)
+    except SystemExit:
+        pass
+    assert checked == [5]  # plant, leader, monitor and two agent processes (3 + 2 followers)

@@ -3,6 +3,8 @@ the fix named, the 100 Hz main job is not, and lockstep is never refused."""
 
 from __future__ import annotations
 
+import dataclasses
+
 import pytest
 
 from formation import scenario as scenario_mod
@@ -54,7 +56,32 @@ def test_lockstep_is_never_refused():
     check_pacing(PAPER, "lockstep", 8, pacing=p)  # no exception
 
 
-def test_grouped_agents_still_pay_for_their_robots():
-    few = estimate(PAPER, processes=3, cores=2, compute_s=0.0)
+def test_processes_are_counted_as_grouped_and_messages_per_robot():
+    few = estimate(PAPER, processes=4, cores=2, compute_s=0.0)  # every agent in one process
     many = estimate(PAPER, processes=8, cores=2, compute_s=0.0)
-    assert few.transport_s_per_tick == many.transport_s_per_tick  # 6 robots: counted per robot
+    assert few.messages_per_tick == many.messages_per_tick == 3 * len(PAPER.robot_ids)
+    assert many.transport_s_per_tick - few.transport_s_per_tick == pytest.approx(
+        4 * preflight.NETWORK_CPU_PER_PROCESS_TICK_S
+    )
+    # a team whose shares go out at a lower rate publishes fewer messages per tick
+    slow = dataclasses.replace(MAIN, rates=dataclasses.replace(MAIN.rates, share_hz=50))
+    assert preflight.messages_per_tick(slow) == 2.5 * len(MAIN.robot_ids)
+
+
+def test_a_hundred_followers_cost_less_grouped_than_one_process_each():
+    from formation.tools.experiments.scenario_gen import team
+
+    big = team(100)
+    grouped = estimate(big, processes=8, cores=2, compute_s=4e-3)
+    apart = estimate(big, processes=len(big.followers) + 3, cores=2, compute_s=4e-3)
+    assert grouped.messages_per_tick == 3 * 101
+    assert grouped.cpu_s_per_tick < apart.cpu_s_per_tick
+    assert apart.cpu_s_per_tick - grouped.cpu_s_per_tick == pytest.approx(95 * preflight.NETWORK_CPU_PER_PROCESS_TICK_S)
+
+
+def test_a_refusal_that_fewer_processes_would_avoid_names_agents_per_process():
+    p = Pacing(control_hz=100, processes=20, cores=2, compute_s_per_tick=2e-3, transport_s_per_tick=20e-3)
+    assert p.load > preflight.REFUSE_LOAD
+    with pytest.raises(BadInput) as err:
+        check_pacing(MAIN, "wall", 20, pacing=p)
+    assert f"--agents-per-process {len(MAIN.followers)}: 4 processes" in str(err.value)

@@ -78,6 +78,7 @@ def _cmd_run(args: argparse.Namespace) -> int:
         tls_dir=o.tls_dir,
         bridge_cmd=o.bridge_cmd,
         fake_robots=o.fake_robots,
+        agents_per_process=o.agents_per_process,
     )
     return 0
 
