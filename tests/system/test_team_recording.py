@@ -15,15 +15,8 @@ import time
 import numpy as np
 import pytest
 
-from formation.tools.recording import (
-    blueprint_timeline,
-    chunk_count,
-    entity_paths,
-    read_scalars,
-    read_table,
-    row_count,
-    timelines,
-)
+from formation.tools.recording import blueprint_timeline, entity_paths, read_scalars, row_count
+from formation.tools.recording.readback import chunk_count, read_table, timelines
 from formation.tools.viewer.snapshot import SnapshotError, snapshot
 from formation.tools.viewer.verify import verify
 from tests.procs import REPO, LauncherProcess, Reaper, alive, child_with, formation_cmd, fresh_namespace, read_json

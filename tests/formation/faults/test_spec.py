@@ -7,16 +7,8 @@ import math
 import pytest
 
 from formation.config import ScenarioError, from_table
-from formation.faults import (
-    CHANNELS,
-    LinkFaultSpec,
-    LinkOverride,
-    NetworkSpec,
-    Outage,
-    check_channel,
-    link_name,
-    parse_network,
-)
+from formation.faults import parse_network
+from formation.faults.spec import CHANNELS, LinkFaultSpec, LinkOverride, NetworkSpec, Outage, check_channel, link_name
 from tests.formation.faults.helpers import ROBOTS, network
 
 
