@@ -52,11 +52,12 @@ class Monitor:
         for kind in (Kind.SENSOR, Kind.CMD, Kind.SHARE):  # every robot's: the key's robot is the message's
             bus.subscribe(f"{bus.keys.root}/robot/*/{kind.value}", kind.value, shell.inbox.handler(kind))
         bus.subscribe(f"{bus.keys.root}/diag/**", "diag", shell.inbox.handler(Kind.DIAG))
-        self.samples: dict[int, dict[int, np.ndarray]] = {}
+        self.samples: dict[int, dict[int, Any]] = {}  # step -> robot -> state (list, or held array)
         self.commands: dict[int, dict[int, dict[str, Any]]] = {}
         self.shares: dict[int, dict[int, dict[str, Any]]] = {}
-        self.last_s = {r: np.zeros(2) for r in self.followers}
-        self.last_rho = {r: np.zeros(2) for r in self.followers}
+        # the newest share's S and rho per follower, as decoded (lists): one array per tick is built
+        self.last_s: dict[int, Any] = {r: (0.0, 0.0) for r in self.followers}
+        self.last_rho: dict[int, Any] = {r: (0.0, 0.0) for r in self.followers}
         self.diag: dict[str, dict[str, Any]] = {}
         self.record = RunRecord.empty(s)
         self.next_sample_step = 0
@@ -68,7 +69,7 @@ class Monitor:
         # binned into the sensor period they fall in, and held over a period that got none
         self.off_grid: set[int] = set()
         self.newest_bin: dict[int, int] = {}
-        self.held: dict[int, np.ndarray] = {}
+        self.held: dict[int, Any] = {}
         self.held_samples = 0
         # latency figures are percentiles of the recent past: bounded, whatever the run's length
         self.share_latency_ms: dict[int, deque[float]] = {r: deque(maxlen=FIGURES_KEPT) for r in self.ids}
@@ -95,27 +96,43 @@ class Monitor:
         self.shell.inbox.put(Kind.ALIVE, None, {"role": role, "up": up})
 
     def _take(self, arrivals: Iterable[Arrival]) -> None:
+        # One pass, the least work per message (a 100-robot team sends 30 000 a second): a sample's
+        # state stays the decoded list until its instant is complete, then the instant's states
+        # become one array (_ground_truth), not one array per message. A robot outside the scenario
+        # or a step beyond the run's end never gets here: the bus's admission refused and counted it
+        # (wrong_robot, future_step; formation/net/admission.py).
+        sensor, cmd, share = Kind.SENSOR, Kind.CMD, Kind.SHARE
+        commands, shares, latency = self.commands, self.shares, self.share_latency_ms
+        wall = self.shell.clock == "wall"
         for a in arrivals:
             f = a.fields
-            if a.kind is Kind.ALIVE:
+            kind = a.kind
+            if kind is sensor:
+                self._take_sample(f["robot"], f)
+                if wall:
+                    self.log_lag_s.append(time.time() - a.envelope.sent_s)
+                continue
+            if kind is cmd:
+                step = f["step"]
+                got = commands.get(step)
+                if got is None:
+                    got = commands[step] = {}
+                got[f["robot"]] = f
+                continue
+            if kind is share:
+                step = f["step"]
+                got = shares.get(step)
+                if got is None:
+                    got = shares[step] = {}
+                got[f["robot"]] = f
+                latency[f["robot"]].append((a.time_s - a.envelope.sent_s) * 1000.0)
+                continue
+            if kind is Kind.ALIVE:
                 if self.recorder is not None:  # leaving once the run is complete is its normal end (INFO)
                     self.recorder.log_process(self.t_now, f["role"], f["up"], run_over=self.complete or None)
                 continue
-            if a.kind is Kind.DIAG:
+            if kind is Kind.DIAG:
                 self._on_diag(f["role"], f["body"])
-                continue
-            # a robot outside the scenario or a step beyond the run's end never gets here: the bus's
-            # admission refused and counted it (wrong_robot, future_step; formation/net/admission.py)
-            robot = f["robot"]
-            if a.kind is Kind.SENSOR:
-                self._take_sample(robot, f)
-                if self.shell.clock == "wall":
-                    self.log_lag_s.append(time.time() - a.envelope.sent_s)
-            elif a.kind is Kind.CMD:
-                self.commands.setdefault(f["step"], {})[robot] = f
-            elif a.kind is Kind.SHARE:
-                self.shares.setdefault(f["step"], {})[robot] = f
-                self.share_latency_ms[robot].append((a.time_s - a.envelope.sent_s) * 1000.0)
         self._assemble()
         self._assemble_control()
 
@@ -208,10 +225,10 @@ class Monitor:
         if step % period and self.shell.clock == "wall":
             self.off_grid.add(robot)
             step -= step % period
-        self.samples.setdefault(step, {})[robot] = np.array(f["state"])
+        self.samples.setdefault(step, {})[robot] = f["state"]  # the decoded list: one array per instant
         self.newest_bin[robot] = max(self.newest_bin.get(robot, -1), step)
 
-    def _hold_missing(self, step: int, got: dict[int, np.ndarray] | None) -> dict[int, np.ndarray] | None:
+    def _hold_missing(self, step: int, got: dict[int, Any] | None) -> dict[int, Any] | None:
         """An off-grid robot with no sample in this period but a later one: its last state holds."""
         missing = [r for r in self.off_grid if (got is None or r not in got) and r in self.held]
         missing = [r for r in missing if self.newest_bin.get(r, -1) > step]
@@ -251,8 +268,8 @@ class Monitor:
             else:
                 break
 
-    def _ground_truth(self, step: int, got: dict[int, np.ndarray]) -> None:
-        states = np.array([got[r] for r in self.ids])
+    def _ground_truth(self, step: int, got: dict[int, Any]) -> None:
+        states = np.array([got[r] for r in self.ids], dtype=float)
         t = self.sched.seconds(step)
         errors = self.record.add_ground_truth(t, states)
         self.t_now = max(self.t_now, t)
@@ -284,16 +301,16 @@ class Monitor:
                 break
 
     def _control(self, step: int, cmds: dict[int, dict[str, Any]], shares: dict[int, dict[str, Any]]) -> None:
-        zero = np.zeros(2)
-        for r in self.followers:
-            if r in shares:  # between shares (share_hz < control_hz) the last ones hold
-                self.last_s[r] = np.array(shares[r]["S"])
-                self.last_rho[r] = np.array(shares[r]["rho"])
+        zero = (0.0, 0.0)
+        for r, share in shares.items():  # between shares (share_hz < control_hz) the last ones hold
+            if r in self.last_s:  # the leader's share carries no S or rho of a follower
+                self.last_s[r] = share["S"]
+                self.last_rho[r] = share["rho"]
         t = self.sched.seconds(step)
-        torques = np.array([cmds[r].get("tau", zero) for r in self.ids])
-        u = np.array([cmds[r].get("u", zero) for r in self.followers])
-        S = np.array([self.last_s[r] for r in self.followers])
-        rho = np.array([self.last_rho[r] for r in self.followers])
+        torques = np.array([cmds[r].get("tau", zero) for r in self.ids], dtype=float)
+        u = np.array([cmds[r].get("u", zero) for r in self.followers], dtype=float)
+        S = np.array([self.last_s[r] for r in self.followers], dtype=float)
+        rho = np.array([self.last_rho[r] for r in self.followers], dtype=float)
         self.record.add_control(t, torques, u, S, rho)
         if self.recorder is not None:
             self.recorder.log_control(t, torques, u, S, rho)

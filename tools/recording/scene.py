@@ -78,19 +78,21 @@ class SceneFrames:
         prev = np.concatenate([first[None], xy[:-1]], axis=0)
         self._last_xy = xy[-1].copy()
         segments = np.stack([prev, xy], axis=2)  # (frames, robots, 2 points, 2)
-        trails = rr.LineStrips2D.columns(strips=list(segments[:, :n_f].reshape(-1, 2, 2)))
+        # strips as one (k, 2, 2) array, not a list of k arrays: the same Arrow column, and rerun
+        # converts a list strip by strip (3 ms per frame of a 100-robot team, most of the monitor's time)
+        trails = rr.LineStrips2D.columns(strips=segments[:, :n_f].reshape(-1, 2, 2))
         send.partitioned(L.TRAILS, t_s, wall, n_f, trails)
-        leader = rr.LineStrips2D.columns(strips=list(segments[:, n_f].reshape(-1, 2, 2)))
+        leader = rr.LineStrips2D.columns(strips=segments[:, n_f].reshape(-1, 2, 2))
         send.partitioned(L.LEADER_PATH, t_s, wall, 1, leader)
 
         # Desired formation drawn around the leader's current position (offsets are world-frame, eq. 16).
         slots = xy[:, n_f][:, None, :] + self._offsets[None]
         send.partitioned(L.SLOTS, t_s, wall, n_f, rr.Points2D.columns(positions=slots.reshape(-1, 2)))
         deviation = np.stack([xy[:, :n_f], slots], axis=2)
-        strips = rr.LineStrips2D.columns(strips=list(deviation.reshape(-1, 2, 2)))
+        strips = rr.LineStrips2D.columns(strips=deviation.reshape(-1, 2, 2))
         send.partitioned(L.DEVIATION, t_s, wall, n_f, strips)
 
         if links and self.n_edges:
             ends = np.stack([xy[:, self._edge_rows[:, 0]], xy[:, self._edge_rows[:, 1]]], axis=2)
-            cols = rr.LineStrips2D.columns(strips=list(ends.reshape(-1, 2, 2)), colors=colours.reshape(-1, 4))
+            cols = rr.LineStrips2D.columns(strips=ends.reshape(-1, 2, 2), colors=colours.reshape(-1, 4))
             send.partitioned(L.LINKS, t_s, wall, self.n_edges, cols)
