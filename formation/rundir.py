@@ -16,7 +16,7 @@ key                shape                      meaning, units
 ``errors``         (N, followers, 2)          formation error e_i = (e_x, e_y), m
 ``E``              (N,)                       E(t) = sum_i abs(e_xi) + abs(e_yi), m
 ``time_control``   (M,)                       control tick instants, s (control rate)
-``torques``        (M, robots, 2)             applied wheel torques (left, right), N m
+``torques``        (M, robots, 2)             applied wheel torques (right, left: index 0 the right wheel), N m
 ``u``              (M, followers, 2)          commanded head acceleration (x, y), m/s^2
 ``S``              (M, followers, 2)          sliding variables (x, y), law units (0 for SOCA)
 ``rho``            (M, followers, 2)          adaptive gains (x, y) (0 for laws without one)
@@ -45,7 +45,7 @@ STATE_QUANTITIES = ("x_m", "y_m", "theta_rad", "v_mps", "omega_radps")
 SERIES_QUANTITIES: dict[str, tuple[str, ...]] = {
     "states": STATE_QUANTITIES,
     "errors": ("e_x_m", "e_y_m"),
-    "torques": ("tau_left_Nm", "tau_right_Nm"),
+    "torques": ("tau_right_Nm", "tau_left_Nm"),
     "u": ("u_x_mps2", "u_y_mps2"),
     "S": ("S_x", "S_y"),
     "rho": ("rho_x", "rho_y"),

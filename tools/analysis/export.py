@@ -5,7 +5,7 @@ never written to):
 
 - ``timeseries.<ext>``: every array of timeseries.npz, one row per value:
   ``time_s`` (s), ``robot`` (id; empty/null for E(t)), ``quantity`` (unit in the name:
-  ``x_m``, ``e_x_m``, ``E_m``, ``tau_left_Nm``, ``u_x_mps2``, ``S_x``, ``rho_x``...), ``value``.
+  ``x_m``, ``e_x_m``, ``E_m``, ``tau_right_Nm``, ``u_x_mps2``, ``S_x``, ``rho_x``...), ``value``.
 - ``ground_truth.<ext>``: the plant's true states (networked runs), same columns.
 - ``events.<ext>``: safe stops, resumes, watchdog trips: ``time_s``, ``robot``, ``quantity`` (the
   event kind), ``value`` (its text).

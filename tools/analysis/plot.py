@@ -90,7 +90,7 @@ def plot_torques(run: Run, path: Path) -> Path:
         run.array("time_control"),
         run.array("torques"),
         run.follower_ids,
-        ("tau_left (N m)", "tau_right (N m)"),
+        ("tau_right (N m)", "tau_left (N m)"),
         _title(run, "wheel torques"),
         lw=0.6,
         ncol=6,

@@ -55,7 +55,7 @@ def torques(record: RunRecord, path: Path) -> Path:
     """Fig. 6/9/12: left and right wheel torques of every follower."""
     s = record.scenario
     ids = [f.id for f in s.followers]
-    labels = ("tau_left (N m)", "tau_right (N m)")
+    labels = ("tau_right (N m)", "tau_left (N m)")
     title = f"{s.controller}: wheel torques"
     fig = per_axis_figure(record.t_control, record.torques, ids, labels, title, lw=0.6, ncol=5)
     return save_figure(fig, path)

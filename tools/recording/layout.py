@@ -12,7 +12,7 @@ Entity layout (units in the series names; ``<id>`` is a robot id, ``<s>-<r>`` a 
     world/formation/deviation    LineStrips2D, each follower to its slot
     world/links                  LineStrips2D, graph edges coloured by link health
     errors/<id>                  e_x, e_y (m)          errors/E   E(t) = sum_i |e_xi| + |e_yi| (m)
-    torques/<id>                 tau_left, tau_right (N m)
+    torques/<id>                 tau_right, tau_left (N m; index 0 the right wheel)
     control/u|S|rho/<id>         u (m/s^2), sliding variable S, adaptive gain rho
     network/<s>-<r>/latency_ms   one-way latency (ms)   network/<s>-<r>/loss   loss fraction (0..1)
     plant/lateness_ms, plant/overruns
@@ -131,7 +131,7 @@ def series_names(scenario: Scenario) -> dict[str, list[str]]:
         for q in ("u", "S", "rho"):
             names[control_entity(q, f)] = [f"{q}_x {f}", f"{q}_y {f}"]
     for r in scenario.robot_ids:
-        names[torques_entity(r)] = [f"tau_left {r}", f"tau_right {r}"]
+        names[torques_entity(r)] = [f"tau_right {r}", f"tau_left {r}"]
     for s, r in edges:
         for q in ("latency_ms", "loss"):
             names[link_entity(s, r, q)] = [link_series_name(s, r, q)]

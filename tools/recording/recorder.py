@@ -208,7 +208,7 @@ class TeamRecorder:
 
     def log_control(self, t_s: float, torques: np.ndarray, u: np.ndarray, S: np.ndarray, rho: np.ndarray) -> None:
         """One control tick at sim time ``t_s`` (s): ``torques`` (robots, 2) applied wheel torques
-        (tau_left, tau_right) N m; ``u`` (followers, 2) commanded head acceleration m/s^2; ``S``
+        (tau_right, tau_left) N m; ``u`` (followers, 2) commanded head acceleration m/s^2; ``S``
         (followers, 2) sliding variables; ``rho`` (followers, 2) adaptive gains."""
         with self._lock:
             if not self._closed:

@@ -35,7 +35,7 @@ def test_every_series_has_a_name_per_value():
         assert names[L.errors_entity(f.id)] == [f"e_x {f.id}", f"e_y {f.id}"]
         assert names[L.control_entity("S", f.id)] == [f"S_x {f.id}", f"S_y {f.id}"]
     for r in s.robot_ids:
-        assert names[L.torques_entity(r)] == [f"tau_left {r}", f"tau_right {r}"]
+        assert names[L.torques_entity(r)] == [f"tau_right {r}", f"tau_left {r}"]
     for sender, receiver in s.graph.edges():
         assert L.link_entity(sender, receiver, "loss") in names
         assert L.input_age_entity(receiver, sender) in names
