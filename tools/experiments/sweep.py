@@ -43,6 +43,8 @@ from formation.metrics import INDICES
 from formation.scenario import STALE_POLICIES, Scenario
 from formation.tools.cli.progress import Progress
 
+from . import sweep_run
+
 GRID_KEYS = ("delay_ms", "jitter_ms", "loss", "ge_p", "ge_r", "ge_1_h", "ge_1_k", "duplicate", "reorder")
 
 
@@ -260,115 +262,6 @@ def point_scenario(base: Scenario, spec: SweepSpec, point: Point) -> Scenario:
     return dataclasses.replace(s, **changes)
 
 
-def _run_point(args: tuple[str, str, Point, str, bool]) -> dict[str, Any]:
-    """Worker: run one point in-process, write its files, return its row."""
-    base_text, spec_path, point, out, rerun = args
-    import tomllib as _tomllib
-
-    spec = load_spec(Path(spec_path))
-    base = scenario_mod.parse(_tomllib.loads(base_text), spec.base)
-    s = point_scenario(base, spec, point)
-    from formation.simulation import simulate
-
-    record = simulate(s)
-    run_dir = Path(out) / "runs" / point.id
-    record.save(run_dir)
-    if rerun:
-        from formation.tools.recording import record_run
-
-        record_run(record, run_dir / "recording.rrd")
-    (run_dir / "scenario.toml").write_text(s.to_toml())
-    return json.loads((run_dir / "metrics.json").read_text())
-
-
-def _run_point_files(args: tuple[str, str, Point, bool]) -> tuple[dict[str, Any], dict[str, bytes]]:
-    """Worker on another machine: run one point in a scratch folder; return its metrics and files.
-
-    A cluster's workers need not share a file system with the client, so the files travel back as
-    bytes and the client writes them where a local run would have (resume then works the same way).
-    """
-    import tempfile
-
-    base_text, spec_text, point, rerun = args
-    with tempfile.TemporaryDirectory(prefix="formation-sweep-") as tmp:
-        spec_file = Path(tmp) / "spec.toml"
-        spec_file.write_text(spec_text)
-        metrics = _run_point((base_text, str(spec_file), point, tmp, rerun))
-        run_dir = Path(tmp) / "runs" / point.id
-        files = {p.name: p.read_bytes() for p in run_dir.iterdir() if p.is_file()}
-    return metrics, files
-
-
-def _dask_client(address: str):
-    """A distributed Client: ``local`` starts a LocalCluster here; anything else is a scheduler address."""
-    try:
-        from distributed import Client, LocalCluster
-    except ImportError as exc:
-        raise ScenarioError("--dask needs the optional extra 'dask': pip install 'formation-hil[dask]'") from exc
-    if address == "local":
-        # processes, one thread each: the simulation is pure Python + numpy, threads would share a GIL
-        cluster = LocalCluster(
-            n_workers=os.cpu_count() or 1, threads_per_worker=1, processes=True, dashboard_address=None
-        )
-        return Client(cluster), cluster
-    try:
-        return Client(address, timeout="20s"), None
-    except OSError as exc:
-        raise ScenarioError(f"--dask {address}: no Dask scheduler reachable there ({exc})") from exc
-
-
-def _run_on_dask(address: str, base_text: str, spec: SweepSpec, todo: list[Point], out: Path, rerun: bool, progress):
-    """Run the points on a Dask cluster; yield (point, metrics) as they finish, files written under ``out``."""
-    from distributed import as_completed
-
-    client, cluster = _dask_client(address)
-    try:
-        spec_text = Path(spec.source).read_text()
-        futures = {client.submit(_run_point_files, (base_text, spec_text, p, rerun), pure=False): p for p in todo}
-        for n, fut in enumerate(as_completed(futures), 1):
-            p = futures[fut]
-            metrics, files = fut.result()
-            run_dir = out / "runs" / p.id
-            run_dir.mkdir(parents=True, exist_ok=True)
-            for name, data in files.items():
-                (run_dir / name).write_bytes(data)
-            progress(n, len(todo))
-            yield p, metrics
-    finally:
-        client.close()
-        if cluster is not None:
-            cluster.close()
-
-
-def _run_networked(base: Scenario, spec: SweepSpec, point: Point, out: Path, clock: str, rerun: bool) -> dict[str, Any]:
-    from formation.tools.launcher.launcher import Launcher
-
-    run_dir = out / "runs" / point.id
-    s = point_scenario(base, spec, point)
-    monitor = [] if rerun else ["--no-rerun"]
-    code = Launcher(s, run_dir, clock, echo=False, extra_args={"monitor": monitor}).run()
-    if code != 0:
-        raise RuntimeError(f"networked run {point.id} failed (exit {code}); see {run_dir}/logs")
-    return json.loads((run_dir / "metrics.json").read_text())
-
-
-def _finished(run_dir: Path, s: Scenario) -> dict[str, Any] | None:
-    """The metrics of a run already in ``run_dir`` if it succeeded with this very scenario, else None
-    (a failed run, or one made from a different base, duration or setting, is run again)."""
-    try:
-        m = json.loads((run_dir / "metrics.json").read_text())
-        written = (run_dir / "scenario.toml").read_text()
-    except (FileNotFoundError, json.JSONDecodeError):
-        return None
-    if m.get("run", {}).get("exit", "ok") != "ok":
-        return None
-
-    def body(text: str) -> str:  # the first line names where the scenario was resolved from
-        return text.split("\n", 1)[1]
-
-    return m if body(written) == body(s.to_toml()) else None
-
-
 def row(point: Point, m: dict[str, Any]) -> dict[str, Any]:
     r: dict[str, Any] = {"point": point.id, "controller": point.controller, "seed": point.seed, "outage": point.outage}
     r["process_faults"] = point.process_faults
@@ -437,7 +330,7 @@ def run_sweep(
     done: dict[Point, dict[str, Any]] = {}
     todo = []
     for p in points:
-        m = _finished(out / "runs" / p.id, point_scenario(base, spec, p))
+        m = sweep_run.finished(out / "runs" / p.id, point_scenario(base, spec, p))
         if m is not None:
             done[p] = m
         else:
@@ -450,19 +343,19 @@ def run_sweep(
     progress = Progress("sweep", unit="runs")
     t0 = time.monotonic()
     if todo and dask is not None:
-        for p, m in _run_on_dask(dask, base_text, spec, todo, out, rerun, progress):
+        for p, m in sweep_run.run_on_dask(dask, base_text, spec, todo, out, rerun, progress):
             done[p] = m
     elif todo and clock == "lockstep" and not networked:
         jobs = jobs or os.cpu_count() or 1
         ctx = multiprocessing.get_context("spawn")  # never fork a process that may hold a Zenoh session
         with ctx.Pool(jobs) as pool:
             args = [(base_text, str(spec.source), p, str(out), rerun) for p in todo]
-            for n, (p, m) in enumerate(zip(todo, pool.imap(_run_point, args)), 1):
+            for n, (p, m) in enumerate(zip(todo, pool.imap(sweep_run.run_point, args)), 1):
                 done[p] = m
                 progress(n, len(todo))
     else:
         for n, p in enumerate(todo, 1):
-            done[p] = _run_networked(base, spec, p, out, clock, rerun)
+            done[p] = sweep_run.run_networked(base, spec, p, out, clock, rerun)
             progress(n, len(todo))
     rows = [row(p, done[p]) for p in points]
     with open(out / "results.csv", "w", newline="") as f:
