@@ -8,7 +8,6 @@ import numpy as np
 
 from formation import scenario as scenario_mod
 from formation.messages import SensorSample, SharedState
-from formation.simulation import simulate
 from formation.team import FollowerCore, PlantCore
 
 # The child of ``bench core``: one simulate() of one configuration, CPU and wall time as JSON. It runs
@@ -271,139 +270,12 @@ def bench_loop(duration_s: float | None) -> None:
                 )
 
 
-def bench_monitor(duration_s: float | None, followers: int = 19) -> None:
-    """Does the monitor keep up with a 20-robot team at 100 Hz, recording to Rerun?
+def bench_monitor(duration_s: float | None, robots: int = 20) -> None:
+    """The monitor fed a ``robots``-robot team's traffic, against 20 robots in the same command
+    (tools/bench/monitor_bench.py)."""
+    from .monitor_bench import bench_monitor as run
 
-    The team's traffic is replayed, at its real rate, from an in-process simulation of the team by
-    one publisher (this process), so that the measurement is the monitor's alone: on two cores the
-    22 processes of a real 20-robot team would be CPU-bound themselves (see the end of the output).
-    """
-    import json
-    import subprocess
-    import sys
-    import tempfile
-    import threading
-    import uuid
-    from pathlib import Path
-
-    from formation.net.bus import Bus, make_config
-    from formation.net.ports import LOOPBACK, free_port
-    from formation.schedule import Schedule
-    from formation.tools.experiments.scenario_gen import team
-
-    d = duration_s or 10.0
-    s = team(followers).with_overrides(duration_s=d)
-    record = simulate(s)
-    sched = Schedule.of(s)
-    ns = f"bench-{uuid.uuid4().hex[:8]}"
-    port = free_port()
-    with tempfile.TemporaryDirectory() as tmp, Bus("bench", ns, make_config([f"tcp/{LOOPBACK}:{port}"], [])) as bus:
-        out = Path(tmp)
-        (out / "scenario.toml").write_text(s.to_toml())
-        child = None
-        try:
-            send = {}
-            for r in s.robot_ids:
-                for kind, key in (
-                    ("sensor", bus.keys.sensor(r)),
-                    ("cmd", bus.keys.cmd(r)),
-                    ("share", bus.keys.share(r)),
-                ):
-                    send[kind, r] = bus.publisher(key)
-            send_start = bus.publisher(bus.keys.start, realtime=False)
-            up = threading.Event()
-
-            def on_alive(role: str, is_up: bool) -> None:
-                if is_up and role == "monitor":
-                    up.set()
-
-            bus.watch_alive(on_alive)
-            bus.declare_alive()
-            child = subprocess.Popen(
-                [
-                    sys.executable,
-                    "-m",
-                    "formation.tools.cli.main",
-                    "monitor",
-                    "--scenario",
-                    str(out / "scenario.toml"),
-                    "--namespace",
-                    ns,
-                    "--clock",
-                    "wall",
-                    "--connect",
-                    f"tcp/127.0.0.1:{port}",
-                    "--out",
-                    str(out),
-                ],
-                stdout=subprocess.DEVNULL,
-                stderr=subprocess.DEVNULL,
-            )
-            if not up.wait(60):
-                raise RuntimeError("the monitor did not come up")
-            t0 = time.time() + 1.0
-            send_start("start", {"t0_wall_s": t0, "clock": "wall", "roles": ["monitor", "bench"]})
-            ids = s.robot_ids
-            followers_rows = {f.id: k for k, f in enumerate(s.followers)}
-            late = []
-            for k in range(sched.ticks):
-                step = sched.tick_step(k)
-                t = step / sched.physics_hz
-                wait = t0 + t - time.time()
-                if wait > 0:
-                    time.sleep(wait)
-                else:
-                    late.append(-wait)
-                for n, r in enumerate(ids):
-                    st = record.states[k]
-                    send["sensor", r]("sensor", {"robot": r, "step": step, "t_s": t, "state": st[n].tolist()})
-                    tau = record.torques[k][n].tolist()
-                    send["cmd", r]("cmd", {"robot": r, "step": step, "t_s": t, "mode": "torque", "tau": tau})
-                    row = followers_rows.get(r)
-                    z = [0.0, 0.0]
-                    S = record.S[k][row].tolist() if row is not None else z
-                    rho = record.rho[k][row].tolist() if row is not None else z
-                    send["share", r](
-                        "share",
-                        {
-                            "robot": r,
-                            "step": step,
-                            "t_s": t,
-                            "z": st[n, :2].tolist(),
-                            "vel": z,
-                            "u": z,
-                            "S": S,
-                            "rho": rho,
-                            "hops": 0,
-                        },
-                    )
-            child.wait(timeout=60)
-            m = json.loads((out / "metrics.json").read_text())
-            mon = m["monitor"]
-            size = (out / "recording.rrd").stat().st_size / 1e6
-            rate = 3 * len(ids) * s.rates.control_hz
-            print(
-                f"Monitor, {len(ids)} robots at {s.rates.sensor_hz} Hz ({rate} messages/s: sensor, cmd, share), "
-                f"{d:g} s, recording to a file:"
-            )
-            print(
-                f"  sensor instants logged {m['samples']} of {sched.sensor_samples}; incomplete instants dropped "
-                f"{mon['incomplete_samples']}; incomplete control ticks {mon['incomplete_ticks']}; "
-                f"rejected {sum(mon['rejected'].values())}"
-            )
-            print(
-                f"  lag from a sample's send to the monitor handling it: p50 {mon['sample_lag_ms_p50']:.2f} ms, "
-                f"p99 {mon['sample_lag_ms_p99']:.2f} ms; recording {size:.1f} MB"
-            )
-            print(f"  (the replaying publisher itself was late at {len(late)} of {sched.ticks} ticks)")
-        finally:
-            if child is not None and child.poll() is None:
-                child.kill()
-                child.wait()
-    print(
-        "A real 20-robot team is 22 processes: on this 2-core machine it does not keep up with 100 Hz "
-        "(run it with: formation scenario generate --followers 19 > t.toml; formation run --scenario t.toml)."
-    )
+    run(duration_s, robots)
 
 
 def _scale(duration_s: float | None) -> None:
@@ -465,7 +337,7 @@ def main(
 
         bench_loop_profile(duration_s)
     elif what == "monitor":
-        bench_monitor(duration_s, (robots or 20) - 1)
+        bench_monitor(duration_s, robots or 20)
     elif what == "soak":
         from .soak import bench_soak
 
