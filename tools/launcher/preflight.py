@@ -56,6 +56,7 @@ class Pacing:
     compute_s_per_tick: float  # in-process: laws and physics of one control period, CPU s
     transport_s_per_tick: float  # every process's messaging share, CPU s
     messages_per_tick: float = 0.0  # publications of the whole team per control tick
+    robots: int = 0  # robots of the team (0: unknown)
 
     @property
     def cpu_s_per_tick(self) -> float:
@@ -66,9 +67,19 @@ class Pacing:
         """Fraction of this machine's cores the run needs (1.0: all of them, all the time)."""
         return self.cpu_s_per_tick * self.control_hz / self.cores
 
+    def load_at(self, rate_hz: int) -> float:
+        """The load with sensor_hz = control_hz = share_hz = ``rate_hz``: the messaging per tick as
+        at three messages per robot, the compute per simulated second as now (physics at physics_hz
+        dominates it; fewer law steps make this an upper bound)."""
+        per_tick = self.transport_s_per_tick
+        if self.robots:
+            per_tick += (3 * self.robots - self.messages_per_tick) * CPU_PER_PUBLICATION_S
+        return (per_tick * rate_hz + self.compute_s_per_tick * self.control_hz) / self.cores
+
     def fastest_rate_hz(self, rates: tuple[int, ...], load: float = WARN_LOAD) -> int | None:
-        """The highest of ``rates`` whose load stays within ``load`` (None: not even the lowest)."""
-        fit = [r for r in rates if self.cpu_s_per_tick * r / self.cores <= load]
+        """The highest of ``rates`` (for sensor, control and shares alike) whose load stays within
+        ``load`` (None: not even the lowest)."""
+        fit = [r for r in rates if self.load_at(r) <= load]
         return max(fit) if fit else None
 
     def message(self, scenario: Scenario) -> str:
@@ -76,7 +87,11 @@ class Pacing:
         budget_ms = self.cores / self.control_hz * 1e3
         rates = tuple(r for r in range(1, scenario.rates.physics_hz + 1) if scenario.rates.physics_hz % r == 0)
         lower = self.fastest_rate_hz(tuple(r for r in rates if r < self.control_hz))
-        rate_fix = f"lower control_hz (this machine paces about {lower} Hz)" if lower else "lower control_hz"
+        rate_fix = (
+            f"lower control_hz (sensor_hz, control_hz and share_hz at {lower} Hz: this machine paces about that)"
+            if lower
+            else "lower control_hz"
+        )
         followers = len(scenario.followers)
         if self.processes > OTHER_PROCESSES + 1 and followers > 1:
             # every agent in one process: the fewest processes the team can have
@@ -139,6 +154,7 @@ def estimate(scenario: Scenario, processes: int, cores: int | None = None, compu
         processes=processes,
         cores=cores or available_cores(),
         messages_per_tick=messages,
+        robots=len(scenario.robot_ids),
         compute_s_per_tick=compute_cost_s(scenario) if compute_s is None else compute_s,
         transport_s_per_tick=processes * NETWORK_CPU_PER_PROCESS_TICK_S + messages * CPU_PER_PUBLICATION_S,
     )

@@ -34,7 +34,8 @@ def test_paper_at_1_khz_on_two_cores_is_refused_in_one_line_with_the_fix():
     assert "this machine has 2.0 ms (2 cores)" in msg and "--clock lockstep" in msg and "lower control_hz" in msg
     # the rate it names is one the scenario allows (divides physics_hz) and fits
     rate = p.fastest_rate_hz(tuple(r for r in range(1, 1001) if 1000 % r == 0 and r < 1000))
-    assert rate is not None and 1000 % rate == 0 and f"about {rate} Hz" in msg
+    assert rate is not None and 1000 % rate == 0 and f"at {rate} Hz: this machine paces about that" in msg
+    assert p.load_at(rate) <= preflight.WARN_LOAD
 
 
 def test_the_main_job_passes_without_a_word():
