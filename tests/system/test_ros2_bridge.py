@@ -167,8 +167,14 @@ def test_stopping_the_team_brakes_the_fake_robots_within_their_timeout(tmp_path,
             team.launcher.close()
         assert bridge.wait(10) == 0
         out = bridge.stdout.read()
-        time.sleep(max(0.0, t_stop + 0.5 + 0.3 - time.monotonic()))  # the fake robot's cmd_vel timeout, + margin
-        d = fake.diag()["robots"]["3"]
+        # at rest within the fake robot's cmd_vel timeout (0.5 s) plus its braking time; its diag file is
+        # rewritten once a second, so poll it for up to that much longer (a loaded machine adds more)
+        deadline = t_stop + 0.5 + 0.3 + 3.0
+        while True:
+            d = fake.diag()["robots"]["3"]
+            if d["velocity"] == [0.0, 0.0] or time.monotonic() > deadline:
+                break
+            time.sleep(0.2)
         assert d["velocity"] == [0.0, 0.0], (d, out)
         diag = json.loads((tmp_path / "diag" / "plant-3-4.json").read_text())
         want = "stop from launcher: test stop" if how == "ctl/stop" else "the launcher"

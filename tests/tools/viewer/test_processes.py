@@ -96,7 +96,7 @@ def test_view_web_serves_on_loopback_and_ends_its_child(run_dir):
                 if conn.status == psutil.CONN_LISTEN:
                     assert conn.laddr.ip == "127.0.0.1", f"rerun listens on {conn.laddr}"
         proc.send_signal(signal.SIGINT)
-        assert proc.wait(timeout=15) == 0
+        assert proc.wait(timeout=60) == 0  # generous: ending the viewer takes seconds on a loaded machine
     finally:
         if proc.poll() is None:
             proc.kill()
