@@ -23,6 +23,17 @@ from .config import require
 STATE_SIZE = 5
 
 
+# The actuator limits a robot may declare (inf: none), in the order the arrays keep them.
+LIMITS = (
+    "max_torque_Nm",
+    "max_speed_mps",
+    "max_yaw_rate_radps",
+    "max_wheel_speed_mps",
+    "max_linear_accel_mps2",
+    "max_yaw_accel_radps2",
+)
+
+
 @dataclass(frozen=True)
 class RobotParams:
     """Physical parameters of one robot (Section 4 of the paper gives the defaults).
@@ -50,14 +61,7 @@ class RobotParams:
     # Time constant of the base's own wheel-speed loop in velocity mode (first-order lag; 0: none).
     speed_loop_time_constant_s: float = 0.02
 
-    INFINITE_OK: ClassVar[tuple[str, ...]] = (
-        "max_torque_Nm",
-        "max_speed_mps",
-        "max_yaw_rate_radps",
-        "max_wheel_speed_mps",
-        "max_linear_accel_mps2",
-        "max_yaw_accel_radps2",
-    )
+    INFINITE_OK: ClassVar[tuple[str, ...]] = LIMITS
     LIMIT_KEYS: ClassVar[tuple[str, ...]] = INFINITE_OK
 
     @property
@@ -128,12 +132,7 @@ class ParamArrays:
                     "wheel_radius_m",
                     "mass_kg",
                     "yaw_inertia",
-                    "max_torque_Nm",
-                    "max_speed_mps",
-                    "max_yaw_rate_radps",
-                    "max_wheel_speed_mps",
-                    "max_linear_accel_mps2",
-                    "max_yaw_accel_radps2",
+                    *LIMITS,
                     "speed_loop_time_constant_s",
                 )
             }

@@ -129,6 +129,18 @@ class AdfoftsmcGains(SurfaceGains):
         return phi, eps
 
 
+def sliding_surface(g: SurfaceGains, e, ed0: float, ed1: float, caputo: CaputoL1 | None):
+    """Per axis, ``(S, d sig^b / de)`` of eq. (22): ``S = D^a e + alpha1 e + alpha2 sig^b(e)``
+    (``D^a e = edot`` at integer order, ``caputo`` None). Python floats, one operation order for
+    both fractional laws."""
+    e0, e1 = as_floats(e)
+    term0, slope0 = terminal_scalar(e0, g.power, g.terminal_patch)
+    term1, slope1 = terminal_scalar(e1, g.power, g.terminal_patch)
+    da0, da1 = (ed0, ed1) if caputo is None else caputo.step(e).tolist()
+    a1, a2 = g.alpha1, g.alpha2
+    return (da0 + a1 * e0 + a2 * term0, slope0), (da1 + a1 * e1 + a2 * term1, slope1)
+
+
 class Adfoftsmc(FormationLaw):
     name = "adfoftsmc"
 
@@ -173,14 +185,9 @@ class Adfoftsmc(FormationLaw):
         # the vector formulas of the module docstring; the fractional operators stay on arrays.
         g = self.gains
         self._check_inputs()
-        e0, e1 = as_floats(e)
         ed0, ed1 = as_floats(edot)
-        term0, slope0 = terminal_scalar(e0, g.power, g.terminal_patch)
-        term1, slope1 = terminal_scalar(e1, g.power, g.terminal_patch)
-        da0, da1 = (ed0, ed1) if self.integer_order else self._caputo.step(e).tolist()
+        (s0, slope0), (s1, slope1) = sliding_surface(g, e, ed0, ed1, self._caputo)
         a1, a2 = g.alpha1, g.alpha2
-        s0 = da0 + a1 * e0 + a2 * term0
-        s1 = da1 + a1 * e1 + a2 * term1
         rho_now = self.rho
         rho0, rho1 = as_floats(rho_now)
         w0 = (a1 + a2 * slope0) * ed0 + g.k_s * s0 + (rho0 + g.eta) * self._switch(s0)

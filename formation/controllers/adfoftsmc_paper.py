@@ -19,8 +19,8 @@ import numpy as np
 
 from ..fractional import CaputoL1
 from ..scalar import as_floats, sign
-from .adfoftsmc import SurfaceGains
-from .base import FormationLaw, LawOutput, terminal_scalar
+from .adfoftsmc import SurfaceGains, sliding_surface
+from .base import FormationLaw, LawOutput
 
 
 @dataclass(frozen=True)
@@ -60,14 +60,9 @@ class AdfoftsmcPaper(FormationLaw):
         # per axis on Python floats, the same operations in the same order as the formulas above
         g = self.gains
         self._check_inputs()
-        e0, e1 = as_floats(e)
         ed0, ed1 = as_floats(edot)
-        term0, slope0 = terminal_scalar(e0, g.power, g.terminal_patch)
-        term1, slope1 = terminal_scalar(e1, g.power, g.terminal_patch)
-        da0, da1 = (ed0, ed1) if self._caputo is None else self._caputo.step(e).tolist()
+        (s0, slope0), (s1, slope1) = sliding_surface(g, e, ed0, ed1, self._caputo)
         a1, a2, kappa = g.alpha1, g.alpha2, self.kappa
-        s0 = da0 + a1 * e0 + a2 * term0
-        s1 = da1 + a1 * e1 + a2 * term1
         c0, c1 = as_floats(coupling)
         ueq0 = (c0 - (a1 + a2 * slope0) * ed0) / kappa
         ueq1 = (c1 - (a1 + a2 * slope1) * ed1) / kappa
