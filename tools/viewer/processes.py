@@ -180,6 +180,10 @@ def _exit_on_hangup() -> Iterator[None]:
         raise KeyboardInterrupt(f"signal {signum}")
 
     previous = {s: signal.signal(s, _raise) for s in (signal.SIGTERM, signal.SIGHUP)}
+    if signal.getsignal(signal.SIGINT) is signal.SIG_IGN:
+        # started in the background by a shell without job control, SIGINT comes ignored and Python
+        # then installs no KeyboardInterrupt for it: Ctrl-C (or a supervisor's SIGINT) must still stop us
+        previous[signal.SIGINT] = signal.signal(signal.SIGINT, _raise)
     try:
         yield
     finally:
