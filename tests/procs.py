@@ -169,6 +169,9 @@ class LauncherProcess:
         """The children, taken when the launcher says it spawned them (they wait for the start then)."""
         if not self.wait_for("[run] namespace", timeout):
             return []
+        # the launcher may still be spawning when it prints the namespace; once the run has started
+        # every child has declared itself, so all of them exist
+        self.wait_for("[run] started", timeout)
         return self.children()
 
     def children(self) -> list[psutil.Process]:

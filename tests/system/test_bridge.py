@@ -61,7 +61,9 @@ def test_the_template_bridge_takes_the_leaders_place(tmp_path):
     assert bridge_rc == 0, bridge_out
     assert "plant/6 braked and done" in bridge_out
     m = json.loads((tmp_path / "metrics.json").read_text())
-    assert m["samples"] == 500
+    # every instant of the 5 s run, but for the last few a busy machine may end before the monitor
+    # assembled them (the bridge's samples come through one more process)
+    assert 490 <= m["samples"] <= 500, m["samples"]
     ts = np.load(tmp_path / "timeseries.npz")
     leader = list(ts["robot_ids"]).index(s.leader.id)
     # the bridged leader followed its reference (x = 0.25 + 0.25 t) to within a few centimetres

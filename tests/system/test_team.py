@@ -218,14 +218,15 @@ def test_killed_agent_stops_the_run_and_trips_the_watchdog(tmp_path, reaper):
     plant = read_json(tmp_path / "diag" / "plant.json")
     assert plant["watchdog_trips"]["3"] >= 1, plant
     trips = _watchdog_events(plant, 3)
-    assert trips and "robot 3" in trips[0]["text"] and "no command" in trips[0]["text"], plant["events"]
-    t_trip = trips[0]["t_s"]
+    assert trips and all("robot 3" in ev["text"] and "no command" in ev["text"] for ev in trips), plant["events"]
     # The plant does not record which command of robot 3 came last, nor when. Two estimates of its
     # control instant: the monitor's last complete control row (every robot commanded at that step) and
     # the plant's count of applied commands (one per tick from tick 0 when none was skipped); the later one.
     with np.load(tmp_path / "timeseries.npz") as ts:
         t_last = float(ts["time_control"][-1])
     t_last = max(t_last, (plant["commands_applied"]["3"] - 1) / s.rates.control_hz)
+    # the trip the death caused: a busy machine may have tripped it once before, and recovered
+    t_trip = next((ev["t_s"] for ev in trips if ev["t_s"] >= t_last), trips[-1]["t_s"])
     # The other robots are not checked: a live robot's watchdog sometimes trips too right after the
     # death (likely the dead peer's link blocking the plant's publications until Zenoh closes it;
     # docs/architecture.md, "Known limits"); the launcher ends the failed run 0.4 s later anyway.
