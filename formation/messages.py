@@ -48,7 +48,8 @@ class SharedState:
 class WheelCommand:
     """A command for one robot, made at control step ``step`` (``t_s`` = the same instant).
 
-    ``mode`` "torque": wheel torques ``tau`` (right, left) in N m (index 0 the right wheel, REP 103). ``mode`` "velocity":
+    ``mode`` "torque": wheel torques ``tau`` (right, left) in N m (index 0 the right wheel, REP 103).
+    ``mode`` "velocity":
     ``velocity`` = (v_mps, omega_radps) for the robot's own motor controller.
     """
 

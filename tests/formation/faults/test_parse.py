@@ -67,7 +67,8 @@ def test_parse_network_rejects_missing_link_key():
 
 def test_integers_beyond_toml_range_are_a_scenario_error_not_an_overflow():
     text = "[network.share]\ndelay_ms = 1" + "0" * 400 + "\n"  # tomllib reads it as a Python int
-    with pytest.raises(ScenarioError, match=r"^t.toml: network.share.delay_ms = 10+\.\.\. \(401 characters\): an integer beyond"):
+    shown = r"^t.toml: network.share.delay_ms = 10+\.\.\. \(401 characters\): an integer beyond"
+    with pytest.raises(ScenarioError, match=shown):
         parse_network(network(text, base=""), "t.toml: network", ROBOTS)
 
 
