@@ -112,6 +112,8 @@ class BridgedRobot:
         self.cmd_t_s: float | None = None  # the newest command's tick (s since t0)
         self.v_sp = self.w_sp = 0.0
         self.last_torque_wall: float | None = None
+        self.watchdog_brakes = 0  # times fresh commands stopped coming and the watchdog braked
+        self.was_stale = False
 
     def command(self, msg: dict, now: float) -> None:
         if msg["step"] <= self.newest_step:
@@ -254,6 +256,9 @@ def _run(state: dict, lock: threading.Lock, robots: dict[int, BridgedRobot], rol
                 state["stop"] = "end of run"
             for rb in robots.values():
                 stale = rb.cmd_t_s is None or now - (t0 + rb.cmd_t_s) > sc["command_timeout_s"]
+                if stale and not rb.was_stale and rb.cmd_t_s is not None and state["stop"] is None:
+                    rb.watchdog_brakes += 1
+                rb.was_stale = stale
                 if state["stop"] is not None or stale:
                     rb.robot.set_velocity(0.0, 0.0)  # brake: the watchdog, or the run is over
                 else:
@@ -270,7 +275,9 @@ def _run(state: dict, lock: threading.Lock, robots: dict[int, BridgedRobot], rol
             if state["stop"] is not None:
                 braked_at = braked_at or now
                 if now - braked_at >= BRAKE_HOLD_S:
-                    print(f"bridge_template: {role} braked and done ({state['stop']}; {state['dropped']} dropped)")
+                    brakes = ", ".join(f"robot {rb.id} {rb.watchdog_brakes}" for rb in robots.values())
+                    print(f"bridge_template: {role} braked and done ({state['stop']}; {state['dropped']} dropped;"
+                          f" watchdog brakes: {brakes})")  # fmt: skip
                     return
         k += 1
 

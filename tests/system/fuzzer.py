@@ -116,13 +116,15 @@ def main(listen: str, namespace: str, count: int, rate: float, seed: int) -> Non
     from formation.net.bus import make_config
 
     rng = random.Random(seed)
+    targets = keys(namespace)
+    # built before the run starts: the fuzz's pace is then the bus's, not the generator's
+    payloads = [payload(rng, targets[i % len(targets)][1], targets[i % len(targets)][2]) for i in range(count)]
     started = threading.Event()
     with zenoh.open(make_config([listen], [])) as session:
         sub = session.declare_subscriber(f"formation/{namespace}/robot/*/sensor", lambda _s: started.set())
         if not started.wait(120.0):
             print(json.dumps({"error": "no sensor sample"}), flush=True)
             return
-        targets = keys(namespace)
         pubs = [session.declare_publisher(k, congestion_control=zenoh.CongestionControl.BLOCK) for k, _, _ in targets]
         sent = {k: 0 for k, _, _ in targets}
         t0 = time.perf_counter()
@@ -130,15 +132,15 @@ def main(listen: str, namespace: str, count: int, rate: float, seed: int) -> Non
         while i < count:
             due = min(count, int((time.perf_counter() - t0) * rate)) - i
             for _ in range(due):
-                k, kind, robot = targets[i % len(targets)]
-                pubs[i % len(targets)].put(payload(rng, kind, robot))
-                sent[k] += 1
+                pubs[i % len(targets)].put(payloads[i])
+                sent[targets[i % len(targets)][0]] += 1
                 i += 1
             time.sleep(0.001)
         elapsed = time.perf_counter() - t0
+        done_wall_s = time.time()  # the last payload is out (the test compares it with the run's end)
         time.sleep(0.5)  # let the last ones leave
         sub.undeclare()
-        print(json.dumps({"sent": sent, "elapsed_s": elapsed}), flush=True)
+        print(json.dumps({"sent": sent, "elapsed_s": elapsed, "done_wall_s": done_wall_s}), flush=True)
 
 
 if __name__ == "__main__":

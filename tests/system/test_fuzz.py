@@ -12,6 +12,7 @@ from __future__ import annotations
 import json
 import subprocess
 import sys
+import time
 
 import numpy as np
 import pytest
@@ -25,7 +26,7 @@ pytestmark = pytest.mark.network
 
 COUNT = 100_000
 RATE = 25_000  # msg/s: the fuzz lasts about 4 s
-DURATION_S = 10.0  # simulated; a lockstep run of it outlasts the fuzz on this machine
+DURATION_S = 15.0  # simulated; its lockstep run outlasts the fuzz by seconds on this machine (3 s at 10 s)
 
 
 @pytest.fixture
@@ -60,7 +61,7 @@ def test_a_lockstep_team_under_100000_invalid_messages_runs_unchanged(tmp_path, 
                 if c.proc is not None and c.proc.poll() is None:
                     c.proc.kill()
                     c.proc.wait(5)
-        finished_first = fuzzer.poll() is not None
+        run_end_wall_s = time.time()
         out, _ = fuzzer.communicate(timeout=60)
     finally:
         kill_all([fp] if fp is not None else [])
@@ -73,7 +74,8 @@ def test_a_lockstep_team_under_100000_invalid_messages_runs_unchanged(tmp_path, 
     assert not processes_of(ns)
     sent = sum(report["sent"].values())
     assert sent == COUNT
-    assert finished_first, "the run ended before the fuzz did: lengthen DURATION_S"
+    late_s = report["done_wall_s"] - run_end_wall_s
+    assert late_s < 0, f"the run ended {late_s:.1f} s before the fuzz did: lengthen DURATION_S"
     ref = simulate(scenario_mod.load(tmp_path / "scenario.toml"))
     with np.load(tmp_path / "ground_truth.npz") as gt:
         assert np.array_equal(gt["states"], ref.states), "the fuzz changed the trajectory"
