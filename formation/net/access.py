@@ -7,6 +7,7 @@ the key layout of :class:`formation.net.bus.Keys` (nothing here spells a key by 
 role (certificate CN)  may put
 =====================  ===================================================================
 ``agent/i``            ``robot/i/cmd``, ``robot/i/share``, ``diag/agent/i``
+``agents/i-j-..``      what each hosted ``agent/i`` may put, and ``diag/agents/i-j-..``
 ``leader``             ``robot/<leader>/cmd``, ``robot/<leader>/share``, ``diag/leader``
 ``plant``              ``robot/<every id>/sensor``, ``clock``, ``diag/plant``
 ``plant/<ids>``        ``robot/<each of ids>/sensor``, ``diag/plant/<ids>``
@@ -14,7 +15,9 @@ role (certificate CN)  may put
 ``launcher``           ``ctl/start``, ``ctl/stop``, ``diag/launcher``
 =====================  ===================================================================
 
-Each role may declare the liveliness token ``alive/<its role>`` and no other. Every authenticated
+Each role may declare the liveliness token ``alive/<its role>`` and no other; a process hosting
+several agents (``agents/<ids>``) also ``alive/agent/<id>`` of each agent it hosts, since each of them
+declares its token and sends under its own role (:mod:`formation.net.agent_host`). Every authenticated
 role may subscribe (samples and liveliness) anywhere in the namespace: the bus is not confidential
 between the team's own processes, only closed to outsiders. Anything not listed is denied
 (``default_permission: deny``): deletes, queries, puts outside the namespace, and every message of
@@ -50,12 +53,17 @@ class AccessError(ValueError):
     """A role that does not fit the scenario, a missing credential, an endpoint that is not secure."""
 
 
-def scenario_roles(scenario: Scenario, bridged: Iterable[int] = ()) -> list[str]:
+def scenario_roles(
+    scenario: Scenario, bridged: Iterable[int] = (), groups: Iterable[Iterable[int]] | None = None
+) -> list[str]:
     """Every role of a run of ``scenario`` (the launcher's spawned roles, the bridge, the launcher).
 
     With ``bridged`` robots, the robot side is split as the launcher does it: ``plant/<emulated ids>``
     for the emulator (absent when every robot is bridged) and ``plant/<bridged ids>`` for the bridge.
+    ``groups``: the followers per agent process, as the launcher lays them out (None: one each); a
+    group of one is ``agent/<id>``, a larger one the hosting role ``agents/<ids joined by ->``.
     """
+    agents = _agent_roles(scenario, groups)
     bridged = tuple(bridged)
     for r in bridged:
         if r not in scenario.robot_ids:
@@ -66,7 +74,29 @@ def scenario_roles(scenario: Scenario, bridged: Iterable[int] = ()) -> list[str]
         plants.append(_plant_role(bridged))
     else:
         plants = ["plant"]
-    return [*plants, "leader", *(f"agent/{f.id}" for f in scenario.followers), "monitor", "launcher"]
+    return [*plants, "leader", *agents, "monitor", "launcher"]
+
+
+def _agent_roles(scenario: Scenario, groups: Iterable[Iterable[int]] | None) -> list[str]:
+    followers = [f.id for f in scenario.followers]
+    if groups is None:
+        return [f"agent/{r}" for r in followers]
+    groups = [tuple(g) for g in groups]
+    placed = [r for g in groups for r in g]
+    if sorted(placed) != sorted(followers) or any(not g for g in groups):
+        raise AccessError(
+            f"agent groups {groups}: every follower of {scenario.source} ({followers}) must be in exactly one"
+        )
+    return [f"agent/{g[0]}" if len(g) == 1 else "agents/" + "-".join(map(str, g)) for g in groups]
+
+
+def hosted_agents(role: str) -> tuple[int, ...]:
+    """Followers whose controllers run in the process of ``role``: ``agents/1-2`` -> (1, 2),
+    ``agent/3`` -> (3,), any other role -> ()."""
+    kind, _, ids = role.partition("/")
+    if kind in ("agent", "agents") and ids:
+        return tuple(int(i) for i in ids.split("-"))
+    return ()
 
 
 def _plant_role(robots: Iterable[int]) -> str:
@@ -97,6 +127,9 @@ def role_puts(role: str, scenario: Scenario, keys: Keys) -> list[str]:
         if robot not in {f.id for f in scenario.followers}:
             raise AccessError(f"role {role}: robot {robot} is not a follower of {scenario.source}")
         return [keys.cmd(robot), keys.share(robot), *own]
+    if role.startswith("agents/"):
+        # each hosted agent sends under its own role (agent_host.py): its keys and its diagnostics
+        return [put for r in hosted_agents(role) for put in role_puts(f"agent/{r}", scenario, keys)] + own
     if role == "plant" or role.startswith("plant/"):
         # the clock belongs to the one plant of every robot (lockstep has exactly one robot side)
         clock = [keys.clock] if role == "plant" else []
@@ -104,6 +137,12 @@ def role_puts(role: str, scenario: Scenario, keys: Keys) -> list[str]:
     if role == "launcher":
         return [keys.start, keys.stop, *own]
     return own  # the monitor: nothing but its diagnostics
+
+
+def role_tokens(role: str, keys: Keys) -> list[str]:
+    """Liveliness tokens ``role`` may declare: its own, and each hosted agent's for ``agents/<ids>``."""
+    hosted = [keys.alive(f"agent/{r}") for r in hosted_agents(role)] if role.startswith("agents/") else []
+    return [keys.alive(role), *hosted]
 
 
 def _rule(rule_id: str, messages: Iterable[str], flows: Iterable[str], key_exprs: Iterable[str]) -> dict[str, Any]:
@@ -143,7 +182,7 @@ def access_policy(
     for role in roles:
         cn = common_name(role)
         rules.append(_rule(f"put-{cn}", ("put",), ("ingress",), role_puts(role, scenario, keys)))
-        rules.append(_rule(f"alive-{cn}", ("liveliness_token",), ("ingress",), [keys.alive(role)]))
+        rules.append(_rule(f"alive-{cn}", ("liveliness_token",), ("ingress",), role_tokens(role, keys)))
         subjects.append({"id": f"role-{cn}", identity: [cn]})
         policies.append({"id": f"role-{cn}", "rules": [f"put-{cn}", f"alive-{cn}"], "subjects": [f"role-{cn}"]})
     return {
@@ -284,6 +323,7 @@ def role_configs(
     hub: str = "plant",
     hub_listen: str | None = None,
     bridged: Iterable[int] = (),
+    groups: Iterable[Iterable[int]] | None = None,
 ) -> dict[str, dict[str, Any]]:
     """A ``--zenoh-config`` per role of a run (role -> config dict), for processes started by hand.
 
@@ -293,8 +333,9 @@ def role_configs(
     every role is a client of it (no address of theirs needs to be in a certificate). ``usrpwd``: the
     router topology with username/password instead of certificates (``endpoint`` is ``tcp/``;
     ``tls_dir`` holds the passwords and the users file of :func:`formation.net.certs.make_users`).
+    ``groups``: followers hosted per agent process (:func:`scenario_roles`).
     """
-    roles = scenario_roles(scenario, bridged)
+    roles = scenario_roles(scenario, bridged, groups)
     policy = access_policy(scenario, namespace, roles)
     listen = hub_listen or endpoint
     if topology == "peer":

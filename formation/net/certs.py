@@ -1,10 +1,11 @@
 """Certificates for authenticated links: one CA and one X.509 v3 certificate per role.
 
 Each process of a run gets its own key pair and certificate whose common name is its role in file
-form (``agent/3`` -> ``agent-3``). Zenoh's mutual TLS checks that the peer's certificate chains to
-the run's CA, and the access-control policy (:mod:`formation.net.access`) decides what each common
-name may put. A certificate carries both ``serverAuth`` and ``clientAuth`` because every process both
-listens and connects (peer mode) and the same pair serves both ends of a link.
+form (``agent/3`` -> ``agent-3``, ``agents/1-2-3`` -> ``agents-1..3``: see :func:`common_name`).
+Zenoh's mutual TLS checks that the peer's certificate chains to the run's CA, and the access-control
+policy (:mod:`formation.net.access`) decides what each common name may put. A certificate carries
+both ``serverAuth`` and ``clientAuth`` because every process both listens and connects (peer mode)
+and the same pair serves both ends of a link.
 
 Layout of a certificate directory (mode 0700; every file 0600)::
 
@@ -31,9 +32,10 @@ CA_KEY = "ca.key"
 DEFAULT_DAYS = 365
 DEFAULT_HOSTS = ("localhost", "127.0.0.1")
 # Roles of the wire contract: plant (every robot), plant/<ids joined by -> (a bridge or a partial
-# emulator), leader, agent/<id>, monitor, launcher; and router, the hub of the router topology
-# (it forwards, it never speaks).
-ROLE_RE = re.compile(r"^(plant(/\d+(-\d+)*)?|leader|agent/\d+|monitor|launcher|router)$")
+# emulator), leader, agent/<id>, agents/<ids joined by -> (a process hosting several agents, see
+# formation/net/agent_host.py), monitor, launcher; and router, the hub of the router topology (it
+# forwards, it never speaks).
+ROLE_RE = re.compile(r"^(plant(/\d+(-\d+)*)?|leader|agent/\d+|agents/\d+(-\d+)+|monitor|launcher|router)$")
 CN_RE = re.compile(r"^[A-Za-z0-9][A-Za-z0-9._-]{0,63}$")
 HOST_RE = re.compile(r"^[A-Za-z0-9*]([A-Za-z0-9.-]{0,252})$")
 
@@ -70,12 +72,35 @@ def _key_usage(x509, signs_certificates: bool):
 
 
 def common_name(role: str) -> str:
-    """Certificate common name of a role: ``agent/3`` -> ``agent-3``, ``plant/1-2`` -> ``plant-1-2``."""
+    """Certificate common name of a role: ``agent/3`` -> ``agent-3``, ``plant/1-2`` -> ``plant-1-2``.
+
+    A hosting process's runs of consecutive ids are written ``first..last`` (``agents/1-2-3-4-5`` ->
+    ``agents-1..5``, ``agents/1-2-7`` -> ``agents-1..2-7``): a common name has at most 64 characters,
+    and the default grouping of a large team hosts 20 consecutive followers per process.
+    """
     if not ROLE_RE.match(role):
         raise CertError(
-            f"role {role!r}: expected plant, plant/<ids joined by ->, leader, agent/<id>, monitor, launcher or router"
+            f"role {role!r}: expected plant, plant/<ids joined by ->, leader, agent/<id>, "
+            "agents/<ids joined by ->, monitor, launcher or router"
         )
-    return role.replace("/", "-")
+    kind, _, ids = role.partition("/")
+    if kind != "agents":
+        return role.replace("/", "-")
+    cn = "agents-" + "-".join(_runs([int(i) for i in ids.split("-")]))
+    if not CN_RE.match(cn):
+        raise CertError(f"role {role}: common name {cn!r} is longer than 64 characters; host fewer agents per process")
+    return cn
+
+
+def _runs(ids: list[int]) -> list[str]:
+    """``[1, 2, 3, 7]`` -> ``["1..3", "7"]``: runs of consecutive ids, in the order given."""
+    out: list[list[int]] = []
+    for i in ids:
+        if out and i == out[-1][-1] + 1:
+            out[-1].append(i)
+        else:
+            out.append([i])
+    return [f"{r[0]}..{r[-1]}" if len(r) > 1 else str(r[0]) for r in out]
 
 
 @dataclass(frozen=True)

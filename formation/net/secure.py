@@ -17,8 +17,8 @@ from typing import Any
 
 from ..errors import BadInput
 from ..scenario import Scenario
-from .access import AccessError, access_policy, scenario_roles, secure_config
-from .certs import CA_CERT, CertError, make_certs, role_pair
+from .access import AccessError, access_policy, scenario_roles, secure_config, write_config
+from .certs import CA_CERT, CertError, common_name, make_certs, role_pair
 
 __all__ = ["BANNER_PLAIN", "SecureRun", "ensure_certs", "session_config"]
 
@@ -79,43 +79,90 @@ class SecureRun:
     """``formation run --secure`` / ``--tls-dir``: the launcher's and its children's secure sessions.
 
     ``tls_dir`` None: certificates are made into ``out/tls`` (a CA, reused when one is there, and a
-    fresh pair per role of the run); given: every role's pair must be there already. Certificates
-    are made (or checked) when the launcher opens its session, before any child connects.
+    fresh pair per role of the run); given: every role's pair must be there already. ``groups``: the
+    followers per agent process (None: one each); a process hosting several is the role
+    ``agents/<ids>`` with a certificate of its own. ``topology``: ``mesh`` (every process a listening
+    peer that guards its own ingress with the policy) or ``router`` (the launcher's session is the
+    router and carries the policy alone; every child is its client). Certificates are made (or
+    checked), and every child's session configuration written to ``out/zenoh/<cn>.json5``, when the
+    launcher opens its session, before any child starts.
     """
 
-    def __init__(self, scenario: Scenario, namespace: str, out: Path | str, tls_dir: Path | str | None = None):
+    def __init__(
+        self,
+        scenario: Scenario,
+        namespace: str,
+        out: Path | str,
+        tls_dir: Path | str | None = None,
+        groups: Iterable[Iterable[int]] | None = None,
+        topology: str = "mesh",
+    ):
+        if topology not in ("mesh", "router"):
+            raise BadInput(f"topology {topology!r}: expected mesh or router")
         self.scenario = scenario
         self.namespace = namespace
+        self.topology = topology
         self.make = tls_dir is None
-        self.tls_dir = (Path(out) / "tls" if tls_dir is None else Path(tls_dir)).resolve()
-        self.roles = scenario_roles(scenario)
+        self.out = Path(out).resolve()
+        self.tls_dir = (self.out / "tls" if tls_dir is None else Path(tls_dir)).resolve()
+        try:
+            self.roles = scenario_roles(scenario, groups=groups)
+            self.policy = access_policy(scenario, namespace, self.roles)
+        except (AccessError, CertError) as exc:
+            raise BadInput(f"--secure: {exc}") from None
 
     @property
     def banner(self) -> str:
-        return f"bus: mutual TLS + access control, certificates in {self.tls_dir}"
+        hub = " (enforced by the launcher's router)" if self.topology == "router" else ""
+        return f"bus: mutual TLS + access control{hub}, certificates in {self.tls_dir}"
+
+    def config_path(self, role: str) -> Path:
+        """Where the session configuration of child ``role`` is written (``out/zenoh/<cn>.json5``)."""
+        return self.out / "zenoh" / f"{common_name(role)}.json5"
 
     def launcher_config(self, port: int):
-        """The launcher's session, listening on ``tls/127.0.0.1:port`` (makes or checks the certificates)."""
-        ensure_certs(self.tls_dir, self.roles, self.make)
-        return session_config("launcher", self.namespace, self.scenario, self.tls_dir, [f"tls/127.0.0.1:{port}"])
+        """The launcher's session on ``tls/127.0.0.1:port`` (a peer, or the router): makes or checks the
+        certificates and writes every child's session configuration first. Raises BadInput."""
+        import zenoh
 
-    def child_args(self, port: int) -> list[str]:
-        """A child's Zenoh arguments: connect to the launcher over TLS with the run's certificates."""
-        return ["--connect", f"tls/127.0.0.1:{port}", "--tls-dir", str(self.tls_dir)]
+        ensure_certs(self.tls_dir, self.roles, self.make)
+        endpoint = f"tls/127.0.0.1:{port}"
+        router = self.topology == "router"
+        try:
+            for role in self.roles:
+                if role == "launcher":
+                    continue
+                if router:  # a client: its one link is to the router, which checks what it sends
+                    cfg = secure_config(role, self.tls_dir, [], [endpoint], None, mode="client")
+                else:
+                    cfg = secure_config(role, self.tls_dir, [], [endpoint], self.policy)
+                zenoh.Config.from_json5(json.dumps(cfg))  # refused here, not in a child's traceback
+                self.config_path(role).parent.mkdir(mode=0o700, parents=True, exist_ok=True)
+                write_config(self.config_path(role), cfg)
+            mode = "router" if router else "peer"
+            cfg = secure_config("launcher", self.tls_dir, [endpoint], [], self.policy, mode=mode)
+            if router:
+                cfg["timestamping"] = {"enabled": True}  # as formation.net.router.router_config
+            return zenoh.Config.from_json5(json.dumps(cfg))
+        except (AccessError, CertError) as exc:
+            raise BadInput(f"--secure: {exc}") from None
+        except OSError as exc:
+            raise BadInput(f"--secure: cannot write {self.out / 'zenoh'}: {exc.strerror}") from None
+        except zenoh.ZError as exc:
+            raise BadInput(f"--secure: Zenoh refused a secure configuration: {exc}") from None
+
+    def child_args(self, port: int, role: str) -> list[str]:
+        """Child ``role``'s Zenoh arguments: its configuration file (mutual TLS with its certificate,
+        connecting to the launcher on ``port``), written by :meth:`launcher_config`."""
+        return ["--zenoh-config", str(self.config_path(role))]
 
     @classmethod
     def for_launcher(cls, launcher: Any, tls_dir: Path | str | None) -> SecureRun:
-        """The secure run of a :class:`~formation.tools.launcher.launcher.Launcher`, or BadInput for
-        what it does not cover yet: a bridge, the router topology, several agents in one process
-        (each hosted agent would need its own certificate and session)."""
+        """The secure run of a :class:`~formation.tools.launcher.launcher.Launcher` (its agent groups
+        and topology), or BadInput for what it does not cover yet: a bridge."""
         if launcher.bridged:
             raise BadInput(
                 "--secure with --bridge: not supported by formation run yet; make the configurations "
                 "with formation certs --configs peer --bridge ... (docs/security.md)"
             )
-        if launcher.topology != "mesh" or any(len(g) > 1 for g in launcher.groups):
-            raise BadInput(
-                "--secure: only for a team of one process per role (mesh topology), not with several "
-                "agents per process or a router"
-            )
-        return cls(launcher.scenario, launcher.namespace, launcher.out, tls_dir)
+        return cls(launcher.scenario, launcher.namespace, launcher.out, tls_dir, launcher.groups, launcher.topology)

@@ -76,9 +76,46 @@ def test_a_secure_lockstep_run_equals_a_plain_one_bit_for_bit(tmp_path, reaper, 
     assert np.array_equal(plain[0], secure[0]) and np.array_equal(plain[1], secure[1])
     for f in (outs[True] / "diag").glob("*.json"):
         assert read_json(f)["rejected"] == {}, f.name
-    # every child ran with the run's certificates over TLS
-    argv = json.dumps([c.argv for c in launcher.children])
-    assert "--tls-dir" in argv and f"tls/127.0.0.1:{launcher.port}" in argv
+    # every child ran with its own certificate over TLS, connecting to the launcher
+    for c in launcher.children:
+        cfg = _child_config(c.argv)
+        assert cfg["connect"]["endpoints"] == [f"tls/127.0.0.1:{launcher.port}"], c.role
+        assert cfg["transport"]["link"]["tls"]["connect_certificate"].endswith(f"/{c.name}.pem"), c.role
+    assert not reaper.survivors()
+
+
+def _child_config(argv: list[str]) -> dict:
+    return json.loads(Path(argv[argv.index("--zenoh-config") + 1]).read_text())
+
+
+@pytest.mark.parametrize("topology", ["mesh", "router"])
+def test_a_secure_run_with_five_agents_per_process_equals_simulate(tmp_path, reaper, topology):
+    """One process hosts the five followers (role agents/1-2-3-4-5, certificate agents-1..5); through
+    the mesh, or clients of the launcher's router, the lockstep run is simulate's trajectory."""
+    s = _scenario()
+    ns = fresh_namespace(f"secure-{topology}")
+    reaper.track_namespace(ns)
+    launcher = Launcher(
+        s, tmp_path, "lockstep", namespace=ns, echo=False, secure=True, agents_per_process=5, topology=topology
+    )
+    assert [c for c in launcher.roles() if c.startswith("agent")] == ["agents/1-2-3-4-5"]
+    assert _run(launcher) == 0, launcher.failure
+    assert not processes_of(ns)
+    ref = simulate(scenario_mod.load(tmp_path / "scenario.toml"))
+    states, t = _ground_truth(tmp_path)
+    assert np.array_equal(states, ref.states) and np.array_equal(t, ref.t)
+    assert read_json(tmp_path / "metrics.json")["run"]["exit"] == "ok"
+    for f in (tmp_path / "diag").glob("*.json"):
+        assert read_json(f)["rejected"] == {}, f.name
+    assert {f.stem for f in (tmp_path / "diag").glob("agent-*.json")} == {f"agent-{f.id}" for f in s.followers}
+    host = next(c for c in launcher.children if c.role == "agents/1-2-3-4-5")
+    cfg = _child_config(host.argv)
+    assert cfg["transport"]["link"]["tls"]["connect_certificate"] == str(tmp_path.resolve() / "tls/agents-1..5.pem")
+    if topology == "router":  # the router alone holds the policy; its clients none
+        assert cfg["mode"] == "client" and "access_control" not in cfg
+    else:
+        subjects = {x["id"]: x["cert_common_names"] for x in cfg["access_control"]["subjects"]}
+        assert subjects["role-agents-1..5"] == ["agents-1..5"] and "role-agent-1" not in subjects
     assert not reaper.survivors()
 
 
@@ -101,15 +138,20 @@ def test_rogue_peers_without_and_with_another_roles_certificate_change_nothing(t
     ns = fresh_namespace("secure-rogue")
     reaper.track_namespace(ns)
     rogue_port = free_port()
-    extra = {role: ["--connect", f"tls/127.0.0.1:{rogue_port}"] for role in ("plant", "leader", "agent", "monitor")}
-    launcher = Launcher(s, tmp_path, "lockstep", namespace=ns, echo=False, extra_args=extra, secure=True)
+    launcher = Launcher(s, tmp_path, "lockstep", namespace=ns, echo=False, secure=True)
     rogues: dict[str, Rogue] = {}
     make_launcher_config = launcher.secure.launcher_config
 
     def with_rogues(port: int):
-        """Once the launcher made DIR/tls, and before any child starts: the rogues join."""
+        """Once the launcher made DIR/tls, and before any child starts: the rogues join (every child
+        also dials the one with agent 2's certificate, so it links to all of them)."""
         config = make_launcher_config(port)
         tls_dir = launcher.secure.tls_dir
+        for role in launcher.roles():
+            path = launcher.secure.config_path(role)
+            cfg = json.loads(path.read_text())
+            cfg["connect"]["endpoints"].append(f"tls/127.0.0.1:{rogue_port}")
+            path.write_text(json.dumps(cfg))
         for name, cfg in _uncertified_configs(port, tls_dir).items():
             rogues[name] = Rogue(cfg, ns, s, "lockstep").start()
         agent2 = secure_config("agent/2", tls_dir, [f"tls/127.0.0.1:{rogue_port}"], [f"tls/127.0.0.1:{port}"])

@@ -180,7 +180,7 @@ class Launcher:
             "--clock",
             self.clock,
             *(
-                self.secure.child_args(self.port)
+                self.secure.child_args(self.port, role)
                 if self.secure
                 else zenoh_child_config(self.topology, self.out, self.port)
             ),
@@ -406,8 +406,7 @@ class Launcher:
                 {
                     "t0_wall_s": t0,
                     "clock": self.clock,
-                    "roles": [r for c in self.children for r in c.roles] + self.external_roles()
-                    + ["launcher"],
+                    "roles": [r for c in self.children for r in c.roles] + self.external_roles() + ["launcher"],
                     **start_v2_fields(self.scenario),
                 },
             )
