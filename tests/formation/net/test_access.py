@@ -23,6 +23,7 @@ from formation.net.access import (  # noqa: E402
     as_tls,
     role_configs,
     role_puts,
+    role_tokens,
     scenario_roles,
     secure_config,
     usrpwd_config,
@@ -34,11 +35,13 @@ from tests.procs import free_port  # noqa: E402
 
 pytestmark = pytest.mark.network
 
+GROUPS = [(1, 2), (3,), (4, 5)]  # agents/1-2, agent/3, agents/4-5
+
 
 @pytest.fixture(scope="module")
 def tls_dir(tmp_path_factory, paper):
     d = tmp_path_factory.mktemp("tls") / "certs"
-    make_certs(d, scenario_roles(paper) + ["plant/3-4", "router"])
+    make_certs(d, scenario_roles(paper) + ["plant/3-4", "router", *scenario_roles(paper, groups=GROUPS)[2:4]])
     make_users(d, scenario_roles(paper))
     return d
 
@@ -87,9 +90,12 @@ def _peers(s: zenoh.Session) -> set[str]:
     return {str(z) for z in s.info.peers_zid()}
 
 
-def _mesh(stack: ExitStack, tls_dir, paper, ns: str, port: int, roles: list[str]) -> dict[str, zenoh.Session]:
-    """The launcher listening on ``port``, the other roles connecting to it and listening themselves."""
-    policy = access_policy(paper, ns)
+def _mesh(
+    stack: ExitStack, tls_dir, paper, ns: str, port: int, roles: list[str], policy: dict | None = None
+) -> dict[str, zenoh.Session]:
+    """The launcher listening on ``port``, the other roles connecting to it and listening themselves;
+    every session carries ``policy`` (default: the run of one process per role)."""
+    policy = policy or access_policy(paper, ns)
     cfg = secure_config("launcher", tls_dir, [f"tls/127.0.0.1:{port}"], [], policy)
     sessions = {"launcher": stack.enter_context(zenoh.open(zenoh_config(cfg)))}
     for role in roles:
@@ -111,6 +117,8 @@ def test_each_role_may_put_only_its_own_keys(paper):
     assert scenario_roles(paper, bridged=(3, 4))[:2] == ["plant/1-2-5-6", "plant/3-4"]
     with pytest.raises(AccessError, match="robot 6 is not a follower"):
         role_puts("agent/6", paper, k)
+    with pytest.raises(AccessError, match="robot 6 is not a follower"):
+        role_puts("agents/5-6", paper, k)
     with pytest.raises(AccessError, match="robot 7 is not in"):
         access_policy(paper, "t", roles=["plant/3-7"])
     policy = access_policy(paper, "t")
@@ -131,7 +139,9 @@ def test_an_agent_cannot_command_another_robot_and_only_the_launcher_starts(tls_
         s["agent/2"].put(k.cmd(3), b"agent-2 commands robot 3")
         s["agent/2"].put(k.share(3), b"agent-2 shares as robot 3")
         s["agent/2"].put(k.cmd(2), b"agent-2 commands robot 2")
+        s["agent/2"].put(k.cmd(1), b"agent-2 commands robot 1")
         s["agent/3"].put(k.cmd(3), b"agent-3 commands robot 3")
+        s["agent/3"].put(k.cmd(2), b"agent-3 commands robot 2")
         s["agent/3"].put(k.start, b"agent-3 starts the run")
         s["plant"].put(k.cmd(3), b"plant commands robot 3")
         s["launcher"].put(k.start, b"launcher starts the run")
@@ -145,6 +155,95 @@ def test_an_agent_cannot_command_another_robot_and_only_the_launcher_starts(tls_
             b"agent-2 commands robot 2",
             b"agent-3 commands robot 3",
         }
+
+
+def test_a_hosting_process_may_put_what_its_agents_may_and_nothing_else(paper):
+    k = Keys("t")
+    assert scenario_roles(paper, groups=GROUPS) == [
+        "plant", "leader", "agents/1-2", "agent/3", "agents/4-5", "monitor", "launcher"
+    ]  # fmt: skip
+    agent_1, agent_2 = role_puts("agent/1", paper, k), role_puts("agent/2", paper, k)
+    assert role_puts("agents/1-2", paper, k) == [*agent_1, *agent_2, k.diag("agents/1-2")]
+    assert role_tokens("agents/1-2", k) == [k.alive("agents/1-2"), k.alive("agent/1"), k.alive("agent/2")]
+    assert role_tokens("agent/3", k) == [k.alive("agent/3")]
+    policy = access_policy(paper, "t", scenario_roles(paper, groups=GROUPS))
+    subjects = {s["id"]: s["cert_common_names"] for s in policy["subjects"]}
+    assert subjects["role-agents-1..2"] == ["agents-1..2"] and "role-agent-1" not in subjects
+    assert "agent-1" not in subjects["team"] and "agents-1..2" in subjects["team"]
+    puts = {r["id"]: r["key_exprs"] for r in policy["rules"]}
+    assert puts["put-agents-1..2"] == role_puts("agents/1-2", paper, Keys("t"))
+    for bad in ([(1, 2), (3,)], [(1, 2), (2, 3), (4, 5)], [(1, 2), (3, 4, 5, 6)], [(1, 2, 3, 4, 5), ()]):
+        with pytest.raises(AccessError, match="must be in exactly one"):
+            scenario_roles(paper, groups=bad)
+
+
+def test_a_host_of_agents_1_and_2_cannot_command_robot_3_nor_claim_its_token(tls_dir, paper, ns):
+    """The launcher's layout with groups: a certificate of one agent of a grouped run (agent/1, issued
+    by the same CA) is not a role of the run at all; the host agents/1-2 commands robots 1 and 2 only."""
+    k = Keys(ns)
+    policy = access_policy(paper, ns, scenario_roles(paper, groups=GROUPS))
+    with ExitStack() as stack:
+        s = _mesh(stack, tls_dir, paper, ns, free_port(), ["plant", "agents/1-2", "agent/3", "agent/1"], policy)
+        got = Received()
+        for key in (f"{k.root}/robot/*/cmd", f"{k.root}/robot/*/share", f"{k.root}/diag/**"):
+            stack.enter_context(s["plant"].declare_subscriber(key, got))
+        host = s["agents/1-2"]
+        for forged in ("agent/3", "leader"):
+            stack.enter_context(host.liveliness().declare_token(k.alive(forged)))
+        for own in ("agents/1-2", "agent/1", "agent/2"):
+            stack.enter_context(host.liveliness().declare_token(k.alive(own)))
+        time.sleep(0.5)
+        host.put(k.cmd(3), b"host commands robot 3")
+        host.put(k.share(3), b"host shares as robot 3")
+        host.put(k.diag("agent/3"), b"host writes agent 3's diagnostics")
+        host.put(k.cmd(1), b"host commands robot 1")
+        host.put(k.share(2), b"host shares as robot 2")
+        host.put(k.diag("agent/2"), b"host writes agent 2's diagnostics")
+        s["agent/1"].put(k.cmd(1), b"agent-1 (not in this run) commands robot 1")
+        s["agent/1"].put(k.cmd(2), b"agent-1 (not in this run) commands robot 2")
+        s["agent/3"].put(k.cmd(3), b"agent-3 commands robot 3")
+        want = {b"host commands robot 1", b"host shares as robot 2", b"host writes agent 2's diagnostics"}
+        want.add(b"agent-3 commands robot 3")
+        assert got.wait(want) == want
+        alive: set[str] = set()
+        stack.enter_context(
+            s["plant"]
+            .liveliness()
+            .declare_subscriber(k.alive_all, lambda smp: alive.add(k.role_of(str(smp.key_expr))), history=True)
+        )
+        assert _until(lambda: {"agents/1-2", "agent/1", "agent/2"} <= alive)
+        time.sleep(0.3)
+        assert alive == {"agents/1-2", "agent/1", "agent/2"}
+
+
+def test_through_the_launchers_router_a_host_cannot_command_another_robot(tls_dir, paper, ns):
+    """formation run --secure --topology router: the launcher's session is the router and holds the
+    policy alone; the host and the plant are its clients with no policy of their own."""
+    k = Keys(ns)
+    port = free_port()
+    policy = access_policy(paper, ns, scenario_roles(paper, groups=GROUPS))
+    endpoint = [f"tls/127.0.0.1:{port}"]
+    with ExitStack() as stack:
+        launcher = stack.enter_context(
+            zenoh.open(zenoh_config(secure_config("launcher", tls_dir, endpoint, [], policy, mode="router")))
+        )
+        s = {
+            r: stack.enter_context(zenoh.open(zenoh_config(secure_config(r, tls_dir, [], endpoint, mode="client"))))
+            for r in ("plant", "agents/1-2", "agent/1")
+        }
+        got, at_launcher = Received(), Received()
+        stack.enter_context(s["plant"].declare_subscriber(f"{k.root}/robot/*/cmd", got))
+        stack.enter_context(s["plant"].declare_subscriber(k.start, got))
+        stack.enter_context(launcher.declare_subscriber(f"{k.root}/robot/*/cmd", at_launcher))
+        time.sleep(0.5)
+        s["agents/1-2"].put(k.cmd(3), b"host commands robot 3")
+        s["agents/1-2"].put(k.start, b"host starts the run")
+        s["agents/1-2"].put(k.cmd(2), b"host commands robot 2")
+        s["agent/1"].put(k.cmd(1), b"agent-1 (not in this run) commands robot 1")
+        launcher.put(k.start, b"launcher starts the run")
+        want = {b"host commands robot 2", b"launcher starts the run"}
+        assert got.wait(want) == want
+        assert at_launcher.wait({b"host commands robot 2"}) == {b"host commands robot 2"}
 
 
 def test_liveliness_barrier_works_and_a_role_cannot_claim_another_token(tls_dir, paper, ns):

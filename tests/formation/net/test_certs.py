@@ -80,7 +80,24 @@ def test_an_existing_ca_is_kept_unless_overwrite(tmp_path):
     assert _load(d / "ca.pem").serial_number != serial
 
 
-@pytest.mark.parametrize("role", ["agent", "agent/x", "bogus", "plant/", "agent/3/extra", "monitor "])
+def test_a_hosting_process_gets_one_certificate_named_by_its_runs_of_ids(tmp_path):
+    assert common_name("agents/1-2-3-4-5") == "agents-1..5"
+    assert common_name("agents/1-2-7") == "agents-1..2-7"
+    assert common_name("agents/4-9") == "agents-4-9"
+    # the default grouping of a large team (20 consecutive followers per process) fits in 64 characters
+    assert common_name("agents/" + "-".join(map(str, range(101, 121)))) == "agents-101..120"
+    with pytest.raises(CertError, match="longer than 64 characters; host fewer agents per process"):
+        common_name("agents/" + "-".join(map(str, range(1, 60, 2))))
+    d = tmp_path / "certs"
+    make_certs(d, ["agents/1-2-3-4-5"])
+    cert = _load(d / "agents-1..5.pem")
+    assert cert.subject.get_attributes_for_oid(NameOID.COMMON_NAME)[0].value == "agents-1..5"
+    cert.verify_directly_issued_by(_load(d / "ca.pem"))
+
+
+@pytest.mark.parametrize(
+    "role", ["agent", "agent/x", "bogus", "plant/", "agent/3/extra", "monitor ", "agents/3", "agents/1-", "agents/"]
+)
 def test_a_bad_role_is_refused_before_anything_is_written(tmp_path, role):
     d = tmp_path / "certs"
     with pytest.raises(CertError, match="role"):
