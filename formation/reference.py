@@ -54,6 +54,20 @@ class TrackingGains:
 def leader_acceleration(
     t: float, z: np.ndarray, v: np.ndarray, start: np.ndarray, ref: SinusoidReference, gains: TrackingGains
 ) -> np.ndarray:
-    """Head acceleration (m/s^2) the leader commands at time ``t`` from its own position and velocity."""
-    pos, vel, acc = ref.at(t, start)
-    return acc + gains.k_p * (pos - z) + gains.k_d * (vel - v)
+    """Head acceleration (m/s^2) the leader commands at time ``t`` from its own position and velocity.
+
+    Per axis on Python floats: the operations of ``acc + k_p (pos - z) + k_d (vel - v)`` with
+    :meth:`SinusoidReference.at` in the same order, so the same bits without ~1 us per numpy call.
+    """
+    w, a = ref.vy_angular_rate_radps, ref.vy_amplitude_mps
+    start_x, start_y = start.tolist()
+    z_x, z_y = z.tolist()
+    v_x, v_y = v.tolist()
+    wt = w * t
+    pos_x, pos_y = start_x + ref.vx_mps * t, start_y + a / w * math.sin(wt)
+    vel_x, vel_y = ref.vx_mps, a * math.cos(wt)
+    acc_x, acc_y = 0.0, -a * w * math.sin(wt)
+    k_p, k_d = gains.k_p, gains.k_d
+    u_x = acc_x + k_p * (pos_x - z_x) + k_d * (vel_x - v_x)
+    u_y = acc_y + k_p * (pos_y - z_y) + k_d * (vel_y - v_y)
+    return np.array((u_x, u_y))

@@ -133,7 +133,7 @@ class RunRecord:
         """One sensor instant ``t`` (s): every robot's true state (scenario order); returns the errors e_i, m."""
         if self.geometry is None:
             self.geometry = FormationGeometry(self.scenario)
-        states = np.array(states, copy=True)
+        states = np.asarray(states, dtype=float)  # copied into the row buffer below
         errors = self.geometry.errors(states[:, :2])
         rows = self._buffers()
         rows["t"].append(t)

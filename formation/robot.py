@@ -239,6 +239,53 @@ def rk4_step_scalar(
     ]
 
 
+def rk4_steps_scalar(
+    state: list[float], tau: list[float], dists: list[list[float]], p: tuple[float, ...], h: float
+) -> list[float]:
+    """:func:`rk4_step_scalar` applied once per disturbance of ``dists`` (torques held), bit-identical to it.
+
+    The stages are written out (no call per stage, the robot's constants read once): the same
+    operations in the same order as :func:`_rates` and :func:`rk4_step_scalar`, so the same bits.
+    """
+    cos, sin = math.cos, math.sin
+    x, y, th, v, w = state
+    d, r, big_r, m, yaw = p
+    push = (tau[0] + tau[1]) / r
+    turn = big_r * (tau[0] - tau[1]) / r
+    half = 0.5 * h
+    sixth = h / 6.0
+    for dx, dy, dz in dists:
+        c, s = cos(th), sin(th)
+        a0 = c * v - d * s * w
+        a1 = s * v + d * c * w
+        a3 = (push - (c * dx + s * dy)) / m
+        a4 = (turn - (d * (c * dy - s * dx) + dz)) / yaw
+        th2, v2, w2 = th + half * w, v + half * a3, w + half * a4
+        c, s = cos(th2), sin(th2)
+        b0 = c * v2 - d * s * w2
+        b1 = s * v2 + d * c * w2
+        b3 = (push - (c * dx + s * dy)) / m
+        b4 = (turn - (d * (c * dy - s * dx) + dz)) / yaw
+        th3, v3, w3 = th + half * w2, v + half * b3, w + half * b4
+        c, s = cos(th3), sin(th3)
+        c0 = c * v3 - d * s * w3
+        c1 = s * v3 + d * c * w3
+        c3 = (push - (c * dx + s * dy)) / m
+        c4 = (turn - (d * (c * dy - s * dx) + dz)) / yaw
+        th4, v4, w4 = th + h * w3, v + h * c3, w + h * c4
+        c, s = cos(th4), sin(th4)
+        d0 = c * v4 - d * s * w4
+        d1 = s * v4 + d * c * w4
+        d3 = (push - (c * dx + s * dy)) / m
+        d4 = (turn - (d * (c * dy - s * dx) + dz)) / yaw
+        x = x + sixth * (a0 + 2.0 * (b0 + c0) + d0)
+        y = y + sixth * (a1 + 2.0 * (b1 + c1) + d1)
+        th = th + sixth * (w + 2.0 * (w2 + w3) + w4)
+        v = v + sixth * (a3 + 2.0 * (b3 + c3) + d3)
+        w = w + sixth * (a4 + 2.0 * (b4 + c4) + d4)
+    return [x, y, th, v, w]
+
+
 def _sigma(state: np.ndarray, d: float | np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
     """cos, sin and the velocity-product terms sigma_1, sigma_2 of eq. (11)."""
     c, s = np.cos(state[..., 2]), np.sin(state[..., 2])

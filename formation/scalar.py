@@ -41,5 +41,7 @@ def minimum(x: float, hi: float) -> float:
 
 
 def clip(x: float, lo: float, hi: float) -> float:
-    """np.minimum(np.maximum(x, lo), hi) of one float."""
-    return minimum(maximum(x, lo), hi)
+    """np.minimum(np.maximum(x, lo), hi) of one float (:func:`maximum` then :func:`minimum`, inlined:
+    it runs a few times per control step)."""
+    x = x if x > lo or x != x else lo
+    return x if x < hi or x != x else hi

@@ -22,7 +22,7 @@ import numpy as np
 
 from ..faults import FaultInjector
 from ..messages import SensorSample, WheelCommand
-from ..robot import ParamArrays, head_velocity, rk4_step, rk4_step_scalar, scalar_params, torques_for_acceleration
+from ..robot import ParamArrays, head_velocity, rk4_step, rk4_steps_scalar, scalar_params, torques_for_acceleration
 from ..scalar import clip
 from ..scenario import Scenario
 from ..velocity_command import clip_setpoint, lag_increment, rim_limited
@@ -63,7 +63,7 @@ class PlantCore:
         self._bounds = np.array([p.disturbance_bound for p in params])
         self._rngs = [np.random.default_rng([scenario.seed, r]) for r in self.robots]
         self._block = np.zeros((0, len(self.robots), 3))
-        self._block_rows: list = []  # the same block as nested lists of floats (the scalar physics)
+        self._block_rows: list = []  # per robot, the same block as lists of floats (the scalar physics)
         self._block_pos = 0
         self._scalar_params = [scalar_params(p) for p in params]
         self._scalar_physics = len(self.robots) <= SCALAR_PHYSICS_MAX_ROBOTS
@@ -73,9 +73,11 @@ class PlantCore:
         self._velocity_refs: dict[int, tuple[float, float]] = {}  # row -> the speed loop's reference
         self.injector = FaultInjector(scenario.network, scenario.seed)
         self.watchdog_steps = max(1, int(round(scenario.plant.command_timeout_ms / 1000.0 * scenario.rates.physics_hz)))
-        self.last_command_step = np.zeros(len(self.robots), dtype=np.int64)
-        self.last_applied = np.full(len(self.robots), -1, dtype=np.int64)  # step of the sample answered
-        self.zeroed = np.zeros(len(self.robots), dtype=bool)  # braking because of the watchdog
+        # per robot row, as Python lists: read and written once per command (numpy scalars cost more)
+        self.last_command_step = [0] * len(self.robots)
+        self.last_applied = [-1] * len(self.robots)  # step of the sample answered
+        self.zeroed = [False] * len(self.robots)  # braking because of the watchdog
+        self._torque_limits = [float(x) for x in self.params.max_torque_Nm]  # N m (inf: none)
         self.brake_decel_mps2 = scenario.plant.brake_decel_mps2
         self.halted: str | None = None  # why every robot is braked for good (None: running)
         self.halted_at_s: float | None = None
@@ -93,7 +95,7 @@ class PlantCore:
             block[:, k, :] = rng.uniform(-b, b, size=(_DISTURBANCE_BLOCK, 3))
         self._block, self._block_pos = block, 0
         if self._scalar_physics:
-            self._block_rows = block.tolist()
+            self._block_rows = block.transpose(1, 0, 2).tolist()
 
     # ------------------------------------------------------------ commands
     def receive_command(self, cmd: WheelCommand) -> None:
@@ -137,8 +139,9 @@ class PlantCore:
         """Hold ``tau`` (N m) on ``robot`` from now on, saturated at its limit; returns what is applied."""
         k = self._row[robot]
         self._velocity_targets.pop(k, None)
-        limit = float(self.params.max_torque_Nm[k])
-        tau_r, tau_l = (float(t) for t in tau)  # Python floats: numpy costs ~1 us per call on 2 numbers
+        limit = self._torque_limits[k]
+        # Python floats: numpy costs ~1 us per call on 2 numbers
+        tau_r, tau_l = (float(t) for t in (tau.tolist() if isinstance(tau, np.ndarray) else tau))
         if limit < math.inf:
             tau_r, tau_l = clip(tau_r, -limit, limit), clip(tau_l, -limit, limit)
         applied = np.array((tau_r, tau_l))
@@ -198,8 +201,8 @@ class PlantCore:
 
     def _braking_torques(self) -> None:
         """Torques of every braking, torque-commanded robot for this step (see the module docstring)."""
-        for k in np.nonzero(self.zeroed)[0]:
-            if k in self._velocity_targets:
+        for k, braking in enumerate(self.zeroed):
+            if not braking or k in self._velocity_targets:
                 continue
             p = self._robot_params[k]
             state = self.states[k]
@@ -233,9 +236,10 @@ class PlantCore:
         return all(s < AT_REST_MPS for s in speeds)
 
     def _watchdog(self) -> None:
-        late = (self.step - self.last_command_step > self.watchdog_steps) & ~self.zeroed
-        if late.any():
-            for k in np.nonzero(late)[0]:
+        step, limit = self.step, self.watchdog_steps
+        late = [k for k, last in enumerate(self.last_command_step) if step - last > limit and not self.zeroed[k]]
+        if late:
+            for k in late:
                 r = self.robots[k]
                 self._brake(k)
                 self.watchdog_trips[r] += 1
@@ -253,36 +257,73 @@ class PlantCore:
     # ------------------------------------------------------------ physics
     def advance(self, n_steps: int) -> None:
         """Integrate ``n_steps`` physics steps with the held commands."""
-        for _ in range(n_steps):
-            if self.injector.pending:
-                self._deliver()
-            # no robot can be late while the oldest last command is recent: skip the array work then
-            if self.step - self._oldest_command_step() > self.watchdog_steps:
-                self._watchdog()
-            if self._velocity_targets:
-                self._velocity_torques()
-            if self.zeroed.any():
-                self._braking_torques()
-            if self._block_pos == self._block.shape[0]:
-                self._refill()
-            if self._scalar_physics:
-                delta = self._block_rows[self._block_pos]
-                taus = self.tau.tolist()
-                self.states = np.array(
-                    [
-                        rk4_step_scalar(row, taus[k], delta[k], self._scalar_params[k], self.h)
-                        for k, row in enumerate(self.states.tolist())
-                    ]
-                )
-            else:
-                self.states = rk4_step(self.states, self.tau, self._block[self._block_pos], self.params, self.h)
-            self._block_pos += 1
-            self.step += 1
-            if self.halted is not None and self.at_rest_s is None and self.step % 10 == 0 and self.at_rest():
-                self.at_rest_s = self.t_s
+        done = 0
+        while done < n_steps:
+            if self._scalar_physics and self._quiet():
+                done += self._advance_quiet(n_steps - done)
+                continue
+            self._advance_one()
+            done += 1
+
+    def _quiet(self) -> bool:
+        """Nothing but the physics can happen at this step: no delivery due, no velocity servo, no
+        braking, no halt (so the held torques stay as they are)."""
+        return not (self.injector.pending or self._velocity_targets or self.halted is not None or any(self.zeroed))
+
+    def _advance_quiet(self, n_steps: int) -> int:
+        """Up to ``n_steps`` steps of physics alone, on Python floats, while :meth:`_quiet` holds and no
+        robot can be late for the watchdog; returns how many were done (at least one)."""
+        # the watchdog runs when step - oldest command step > watchdog_steps: stop before that step
+        n = min(n_steps, self._oldest_command_step() + self.watchdog_steps - self.step + 1)
+        if n < 1:
+            self._advance_one()
+            return 1
+        if self._block_pos == self._block.shape[0]:
+            self._refill()
+        n = min(n, self._block.shape[0] - self._block_pos)
+        pos, h = self._block_pos, self.h
+        taus = self.tau.tolist()
+        self.states = np.array(
+            [
+                rk4_steps_scalar(row, taus[k], self._block_rows[k][pos : pos + n], self._scalar_params[k], h)
+                for k, row in enumerate(self.states.tolist())
+            ]
+        )
+        self._block_pos += n
+        self.step += n
+        return n
+
+    def _advance_one(self) -> None:
+        """One physics step with everything that may happen at it (deliveries, watchdog, servo, braking)."""
+        if self.injector.pending:
+            self._deliver()
+        # no robot can be late while the oldest last command is recent: skip the array work then
+        if self.step - self._oldest_command_step() > self.watchdog_steps:
+            self._watchdog()
+        if self._velocity_targets:
+            self._velocity_torques()
+        if any(self.zeroed):
+            self._braking_torques()
+        if self._block_pos == self._block.shape[0]:
+            self._refill()
+        if self._scalar_physics:
+            pos, h = self._block_pos, self.h
+            taus = self.tau.tolist()
+            self.states = np.array(
+                [
+                    rk4_steps_scalar(row, taus[k], self._block_rows[k][pos : pos + 1], self._scalar_params[k], h)
+                    for k, row in enumerate(self.states.tolist())
+                ]
+            )
+        else:
+            self.states = rk4_step(self.states, self.tau, self._block[self._block_pos], self.params, self.h)
+        self._block_pos += 1
+        self.step += 1
+        if self.halted is not None and self.at_rest_s is None and self.step % 10 == 0 and self.at_rest():
+            self.at_rest_s = self.t_s
 
     def _oldest_command_step(self) -> int:
-        return int(self.last_command_step.min()) if len(self.robots) else self.step
+        return min(self.last_command_step) if self.robots else self.step
 
     @property
     def t_s(self) -> float:
@@ -293,7 +334,7 @@ class PlantCore:
     def diverged(self) -> list[int]:
         """Robots whose state is no longer finite, or beyond the wire's physical ranges (a law gone
         unstable): their samples could not be sent, a run cannot go on with them."""
-        return [r for k, r in enumerate(self.robots) if not check_state(self.states[k])]
+        return [r for r, row in zip(self.robots, self.states.tolist()) if not check_state(row)]
 
     def sample(self, robot: int) -> SensorSample:
         """The robot's state now, as its sensors report it (exact: no sensor noise is modelled)."""

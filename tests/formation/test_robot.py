@@ -17,6 +17,7 @@ from formation.robot import (
     head_velocity,
     rk4_step,
     rk4_step_scalar,
+    rk4_steps_scalar,
     scalar_params,
     torques_for_acceleration,
 )
@@ -170,6 +171,21 @@ def test_scalar_rk4_equals_the_array_version_to_rounding():
             for k, p in enumerate(params)
         ]
         np.testing.assert_allclose(np.array(rows), batch, rtol=1e-15, atol=1e-17)
+
+
+def test_written_out_rk4_over_several_steps_equals_one_step_at_a_time_exactly():
+    # The plant's quiet stretches integrate with rk4_steps_scalar: it must give rk4_step_scalar's bits
+    rng = np.random.default_rng(17)
+    for p in _stacked_params():
+        sp = scalar_params(p)
+        for n in (1, 2, 10):
+            state = random_state(rng).tolist()
+            tau = rng.uniform(-0.1, 0.1, size=2).tolist()
+            dists = rng.uniform(-0.025, 0.025, size=(n, 3)).tolist()
+            one_at_a_time = state
+            for dist in dists:
+                one_at_a_time = rk4_step_scalar(one_at_a_time, tau, dist, sp, 1e-3)
+            assert rk4_steps_scalar(state, tau, dists, sp, 1e-3) == one_at_a_time
 
 
 def test_yaw_inertia_is_i_minus_m_d_squared():
