@@ -65,6 +65,7 @@ class Monitor:
         self.give_up_steps = s.rates.physics_hz // 2  # wall clock: an instant 0.5 s old is lost for good
         self.incomplete_samples = 0
         self.incomplete_ticks = 0
+        self.late_messages = 0  # samples, commands, shares for an instant already written or given up
         # robots whose samples come off the sensor grid (a bridge stamps the odometry's own instant):
         # binned into the sensor period they fall in, and held over a period that got none
         self.off_grid: set[int] = set()
@@ -114,6 +115,9 @@ class Monitor:
                 continue
             if kind is cmd:
                 step = f["step"]
+                if step < self.next_control_step:  # its row is written (or given up): kept, it never leaves
+                    self.late_messages += 1
+                    continue
                 got = commands.get(step)
                 if got is None:
                     got = commands[step] = {}
@@ -121,11 +125,16 @@ class Monitor:
                 continue
             if kind is share:
                 step = f["step"]
+                latency[f["robot"]].append((a.time_s - a.envelope.sent_s) * 1000.0)
+                # e.g. the leader's share after the followers' completed the row: filing it would
+                # keep one entry per tick for the whole run (the monitor's memory grew with it)
+                if step < self.next_control_step:
+                    self.late_messages += 1
+                    continue
                 got = shares.get(step)
                 if got is None:
                     got = shares[step] = {}
                 got[f["robot"]] = f
-                latency[f["robot"]].append((a.time_s - a.envelope.sent_s) * 1000.0)
                 continue
             if kind is Kind.ALIVE:
                 if self.recorder is not None:  # leaving once the run is complete is its normal end (INFO)
@@ -225,6 +234,9 @@ class Monitor:
         if step % period and self.shell.clock == "wall":
             self.off_grid.add(robot)
             step -= step % period
+        if step < self.next_sample_step:  # its instant is written (or given up)
+            self.late_messages += 1
+            return
         self.samples.setdefault(step, {})[robot] = f["state"]  # the decoded list: one array per instant
         self.newest_bin[robot] = max(self.newest_bin.get(robot, -1), step)
 
@@ -379,6 +391,7 @@ class Monitor:
                 "incomplete_samples": self.incomplete_samples,
                 "held_samples": self.held_samples,  # off-grid robots' periods without a sample of their own
                 "incomplete_ticks": self.incomplete_ticks,
+                "late_messages": self.late_messages,  # for an instant already written: not kept
                 "rejected": dict(self.shell.bus.rejected),
                 "rejected_by_sender": self.shell.bus.rejected_by_sender(),
                 "share_latency_to_monitor_ms": lat,

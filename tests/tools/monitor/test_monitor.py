@@ -73,6 +73,21 @@ def test_complete_instants_become_rows_and_the_record_is_written(s, tmp_path):
     assert m["monitor"]["incomplete_samples"] == 0 and m["monitor"]["rejected"] == {}
 
 
+def test_messages_for_an_instant_already_written_are_counted_not_kept(s):
+    # The leader's share often arrives after the followers' commands and shares completed the row: it
+    # used to be filed under its step for good, one entry per tick, and the monitor's memory grew.
+    shell = FakeShell(s, "monitor")
+    mon = Monitor(shell)
+    ids, leader = s.robot_ids, s.leader.id
+    followers = [f.id for f in s.followers]
+    mon._take([_sensor(r, 0, 0.1 * r) for r in ids] + [_cmd(r, 0) for r in ids] + [_share(r, 0) for r in followers])
+    assert mon.record.so_far("t_control").tolist() == [0.0] and mon.record.so_far("t").tolist() == [0.0]
+    mon._take([_share(leader, 0), _cmd(1, 0), _sensor(2, 0, 9.0)])  # all three for written instants
+    assert mon.late_messages == 3
+    assert mon.shares == {} and mon.commands == {} and mon.samples == {}
+    assert mon.record.so_far("states")[0, ids.index(2), 0] == pytest.approx(0.2)  # the written row is unchanged
+
+
 def test_an_unknown_robot_or_a_step_outside_the_run_is_refused_by_admission(s):
     from formation.net import wire
 
