@@ -30,6 +30,11 @@ SCALE_ROBOTS = (6, 20, 50, 100)
 CRAZYSWARM2_NOTE = "Crazyswarm2's simulator (its users' reports): 0.70x real time with 1 robot, 0.05x with 16 robots."
 
 
+def _per_follower_cm(run) -> float:
+    """final E (a sum of the followers' error norms, m) over the followers, in cm: comparable across N."""
+    return 100.0 * (run.metrics.get("final_E") or float("nan")) / max(1, run.robots - 1)
+
+
 def team_of(robots: int, duration_s: float) -> Scenario:
     """The paper team (6 robots) or a generated team of ``robots`` robots, at 100 Hz."""
     if robots == 6:
@@ -231,15 +236,15 @@ def bench_scale(duration_s: float | None) -> None:
                     f"{rt.get('loop_latency_ms_p99') or float('nan'):6.2f} ms  lateness p99 "
                     f"{rt.get('lateness_ms_p99') or 0:7.2f} ms  CPU/agent-step {run.cpu_per_agent_step_us:6.0f} us  "
                     f"msgs/s {run.messages_per_s:7.0f}  kept up {rt.get('kept_up')}  final E "
-                    f"{run.metrics.get('final_E', float('nan')):.3f} m",
+                    f"{run.metrics.get('final_E', float('nan')):.3f} m ({_per_follower_cm(run):.1f} cm per follower)",
                     flush=True,
                 )
     print()
     print(
         "| N robots | clock | processes | speed | loop p50 / p99 (ms) | plant lateness p99 (ms) "
-        "| CPU per agent-step (us) | messages/s | kept up | final E (m) |"
+        "| CPU per agent-step (us) | messages/s | kept up | final E (m) | per follower (cm) |"
     )
-    print("|---|---|---|---|---|---|---|---|---|---|")
+    print("|---|---|---|---|---|---|---|---|---|---|---|")
     for r in rows:
         rt = r.metrics.get("realtime", {})
         if r.refused:
@@ -257,7 +262,7 @@ def bench_scale(duration_s: float | None) -> None:
             f"| {r.robots} | {r.clock} | {r.processes} ({r.topology}) | {r.speed:.2f}x | {loop} | {late} | "
             f"{r.cpu_per_agent_step_us:.0f} | {r.messages_per_s:.0f} | "
             f"{rt.get('kept_up') if r.clock == 'wall' else '-'} | "
-            f"{r.metrics.get('final_E', float('nan')):.3f} |"
+            f"{r.metrics.get('final_E', float('nan')):.3f} | {_per_follower_cm(r):.1f} |"
         )
     print()
     paper_wall = next(r for r in rows if r.robots == 6 and r.clock == "wall").metrics.get("realtime", {})
