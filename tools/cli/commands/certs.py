@@ -37,8 +37,18 @@ def _roles(args: argparse.Namespace) -> list[str]:
         from formation import scenario
         from formation.net.access import scenario_roles
 
-        return scenario_roles(scenario.load(args.scenario), _parse_bridge(args.bridge))
+        s = scenario.load(args.scenario)
+        return scenario_roles(s, _parse_bridge(args.bridge), _groups(args, s))
     raise ValueError("give the roles: --roles plant,leader,agent/1,...,monitor,launcher or --scenario NAME|FILE")
+
+
+def _groups(args: argparse.Namespace, s) -> list[tuple[int, ...]] | None:
+    """The agent processes as ``formation run --agents-per-process N`` makes them (None: one each)."""
+    if args.agents_per_process is None:
+        return None
+    from formation.tools.launcher.grouping import agent_groups
+
+    return agent_groups([f.id for f in s.followers], args.agents_per_process)
 
 
 def _cmd_certs(args: argparse.Namespace) -> int:
@@ -83,7 +93,15 @@ def _write_configs(args: argparse.Namespace) -> list[tuple[str, Path]]:
 
     s = scenario.load(args.scenario)
     cfgs = role_configs(
-        s, args.namespace, args.out, args.endpoint, args.configs, args.hub, args.hub_listen, _parse_bridge(args.bridge)
+        s,
+        args.namespace,
+        args.out,
+        args.endpoint,
+        args.configs,
+        args.hub,
+        args.hub_listen,
+        _parse_bridge(args.bridge),
+        _groups(args, s),
     )
     (args.out / "zenoh").mkdir(mode=0o700, exist_ok=True)
     return [(role, write_config(args.out / "zenoh" / f"{common_name(role)}.json5", c)) for role, c in cfgs.items()]
@@ -103,6 +121,14 @@ def register(sub: argparse._SubParsersAction) -> dict[str, Callable[[argparse.Na
     p.add_argument("--scenario", default=None, metavar="NAME|FILE", help="every role of a run of this scenario")
     p.add_argument(
         "--bridge", default=None, metavar="IDS", help="with --scenario: robots driven by a bridge (plant/<ids> roles)"
+    )
+    p.add_argument(
+        "--agents-per-process",
+        type=int,
+        default=None,
+        metavar="N",
+        help="with --scenario: agents hosted N per process, as formation run --agents-per-process N "
+        "(roles agents/<ids>)",
     )
     p.add_argument(
         "--host",
