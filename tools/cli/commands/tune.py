@@ -8,6 +8,8 @@ from pathlib import Path
 
 
 def _cmd_tune(args: argparse.Namespace) -> int:
+    import os
+    import resource
     import time
 
     from formation.tools.experiments import tune
@@ -48,6 +50,7 @@ def _cmd_tune(args: argparse.Namespace) -> int:
         duration_s=args.duration,
     )
     t0 = time.perf_counter()
+    cpu0 = sum(resource.getrusage(resource.RUSAGE_CHILDREN)[:2])
     if args.controller == "all":
         summaries = tune.all_laws(spec)
         if len(objective) == 2:
@@ -57,7 +60,13 @@ def _cmd_tune(args: argparse.Namespace) -> int:
     else:
         s = tune.run_study(spec)
         print(f"best {s['best']}")
-    print(f"tune: {time.perf_counter() - t0:.1f} s wall -> {args.out}")
+    # the workers' CPU (ended children), which other jobs on a shared machine inflate less than wall time
+    cpu = resource.getrusage(resource.RUSAGE_CHILDREN)
+    cpu_s = cpu.ru_utime + cpu.ru_stime - cpu0
+    print(
+        f"tune: {time.perf_counter() - t0:.1f} s wall, {cpu_s:.1f} s CPU in worker processes"
+        f" (load average {os.getloadavg()[0]:.1f} on {os.cpu_count()} cores) -> {args.out}"
+    )
     return 0
 
 
