@@ -26,6 +26,7 @@ from .formation_error import FormationGeometry
 from .hardware_report import hardware_report
 from .scenario import Scenario
 from .schedule import Schedule
+from .spool import SpooledRows
 from .team import ControlStep
 
 # E(t) has settled once it stays within this fraction of its initial value.
@@ -87,27 +88,34 @@ class RunRecord:
     extra: dict[str, Any] = field(default_factory=dict)  # more figures for metrics.json
 
     geometry: FormationGeometry | None = field(default=None, repr=False, compare=False)
+    # rows in memory-mapped files there (formation/spool.py) instead of RAM: a long networked run's
+    # monitor keeps flat memory; the finished arrays are read-only views of the files
+    spool_dir: Path | None = field(default=None, repr=False, compare=False)
 
     @classmethod
-    def empty(cls, scenario: Scenario) -> RunRecord:
-        return cls(scenario, geometry=FormationGeometry(scenario))
+    def empty(cls, scenario: Scenario, spool_dir: Path | None = None) -> RunRecord:
+        return cls(scenario, geometry=FormationGeometry(scenario), spool_dir=spool_dir)
 
-    def _buffers(self) -> dict[str, Rows]:
+    def _buffers(self) -> dict[str, Rows | SpooledRows]:
         """The row buffers of a record being filled (made on the first row, sized from the schedule)."""
         rows = self.__dict__.get("_rows")
         if rows is None:
             sched = Schedule.of(self.scenario)
             n_r, n_f = len(self.scenario.robot_ids), len(self.scenario.followers)
             samples, ticks = sched.sensor_samples + 1, sched.ticks + 1
+            spool = self.spool_dir
             rows = {
-                "t": Rows((), samples),
-                "states": Rows((n_r, 5), samples),
-                "errors": Rows((n_f, 2), samples),
-                "t_control": Rows((), ticks),
-                "torques": Rows((n_r, 2), ticks),
-                "u": Rows((n_f, 2), ticks),
-                "S": Rows((n_f, 2), ticks),
-                "rho": Rows((n_f, 2), ticks),
+                name: Rows(shape, n) if spool is None else SpooledRows(shape, n, Path(spool) / f"{name}.f64")
+                for name, shape, n in (
+                    ("t", (), samples),
+                    ("states", (n_r, 5), samples),
+                    ("errors", (n_f, 2), samples),
+                    ("t_control", (), ticks),
+                    ("torques", (n_r, 2), ticks),
+                    ("u", (n_f, 2), ticks),
+                    ("S", (n_f, 2), ticks),
+                    ("rho", (n_f, 2), ticks),
+                )
             }
             self.__dict__["_rows"] = rows
         return rows
