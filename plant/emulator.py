@@ -35,7 +35,9 @@ from formation.net import wire
 from formation.net.inbox import Arrival
 from formation.net.shell import Kind, ProcessShell, role_file, setup_logging
 from formation.options import PlantOptions
+from formation.results import Rows
 from formation.schedule import Schedule
+from formation.spool import HeapTrimmer, SpooledRows, remove_spool, spool_dir
 from formation.stats import percentile
 from formation.team import PlantCore
 
@@ -66,8 +68,14 @@ class PlantProcess:
         self.send_diag = bus.publisher(bus.keys.diag(shell.role), realtime=False)
         for r in self.robots:
             bus.subscribe(bus.keys.cmd(r), "cmd", shell.inbox.handler(Kind.CMD, r))
-        self.gt_t: list[float] = []
-        self.gt_states: list[np.ndarray] = []
+        # the ground truth at the sensor rate, spooled to files under the out dir (OUT/.spool/plant-<pid>/,
+        # or beside the .npz): the process's memory stays flat however long the run (formation/spool.py)
+        out = shell.options.out or (ground_truth.parent if ground_truth is not None else None)
+        self.spool = spool_dir(out, shell.role) if ground_truth is not None else None
+        samples = self.sched.sensor_samples + 1
+        self.gt_t = self._rows((), samples, "time")
+        self.gt_states = self._rows((len(self.robots), 5), samples, "states")
+        self.trimmer = HeapTrimmer()  # freed heap back to the system every ~10 s (glibc keeps it)
         self.published_wall: dict[int, float] = {}  # sensor step -> wall time it went out
         self.loop_latency_ms: deque[float] = deque(maxlen=200_000)
         self.lateness_ms: deque[float] = deque(maxlen=200_000)
@@ -76,6 +84,11 @@ class PlantProcess:
         self._events_logged = 0
         self.run_end_s: float | None = None  # simulated time the run ended (before the final braking)
         self.diverged: dict[str, Any] | None = None
+
+    def _rows(self, shape: tuple[int, ...], capacity: int, name: str) -> Rows | SpooledRows:
+        if self.spool is None:  # no ground truth recorded: never filled
+            return Rows(shape, 1)
+        return SpooledRows(shape, capacity, self.spool / f"{name}.f64")
 
     # ------------------------------------------------------------ shared pieces
     def _publish_samples(self) -> None:
@@ -99,7 +112,7 @@ class PlantProcess:
         self.samples_published += 1
         if self.ground_truth_path is not None:
             self.gt_t.append(self.core.t_s)
-            self.gt_states.append(self.core.states.copy())
+            self.gt_states.append(self.core.states)  # copied into the row
 
     def _receive(self, arrival: Arrival) -> int | None:
         """Hand a command to the core; returns its robot (None when it was dropped as bad)."""
@@ -170,6 +183,7 @@ class PlantProcess:
             if instant.sensor:
                 self._publish_samples()
             if instant.control:
+                self.trimmer.maybe()
                 if not sched.samples_are_clock:
                     self.send_clock("clock", {"step": core.step, "t_s": core.t_s})
                 self._wait_commands(core.step)
@@ -237,6 +251,7 @@ class PlantProcess:
             if now >= next_diag:
                 self.send_diag("diag", {"role": self.shell.role, "body": self.diagnostics(now - t0)})
                 next_diag = now + DIAG_PERIOD_S
+                self.trimmer.maybe()
 
     # ------------------------------------------------------------ ending
     def halt(self, reason: str, max_s: float = 3.0) -> None:
@@ -262,10 +277,11 @@ class PlantProcess:
             self.ground_truth_path.parent.mkdir(parents=True, exist_ok=True)
             np.savez_compressed(
                 self.ground_truth_path,
-                time=np.array(self.gt_t),
-                states=np.array(self.gt_states).reshape(len(self.gt_t), len(self.robots), 5),
+                time=self.gt_t.array(),  # (samples,) s
+                states=self.gt_states.array(),  # (samples, robots, 5): a view of the spool file, streamed
                 robot_ids=np.array(self.robots),
             )
+            remove_spool(self.spool)
         self.shell.write_json(f"diag/{role_file(self.shell.role)}.json", self.diagnostics(elapsed_wall))
 
 

@@ -97,3 +97,34 @@ def test_lockstep_refuses_a_plant_of_some_robots(s):
     with pytest.raises(BadInput, match="lockstep needs one plant"):
         PlantProcess(FakeShell(s, "plant/3-4"), (3, 4), None)
     PlantProcess(FakeShell(s, "plant/3-4", clock="wall"), (3, 4), None)  # wall clock: fine
+
+
+def test_the_ground_truth_is_spooled_and_written_as_before(s, tmp_path):
+    """ground_truth.npz: the time and true states of every published instant (what the plant kept in
+    lists before), through spool files under OUT/.spool that are gone after the save."""
+    shell = FakeShell(s, "plant")
+    shell.options = ProcessOptions(clock="lockstep", out=tmp_path)
+    plant = PlantProcess(shell, None, tmp_path / "ground_truth.npz")
+    assert plant.spool is not None and plant.spool.parent == tmp_path / ".spool"
+    shell.inbox = inbox = Answering(s, [0.02, -0.01])
+    inbox.plant = plant
+    plant.run_lockstep()
+    assert any(plant.spool.iterdir())  # the rows are in files during the run
+    plant.save(None)
+    sched, ref = Schedule.of(s), PlantCore(s)
+    t_ref, states_ref = [], []
+    for instant in sched.instants():  # the lockstep loop's order: advance, sample, then the tick's commands
+        ref.advance(instant.step - ref.step)
+        if instant.sensor:
+            t_ref.append(ref.t_s)
+            states_ref.append(ref.states.copy())
+        if instant.control:
+            for r in s.robot_ids:
+                ref.receive_command(WheelCommand(r, ref.step, ref.t_s, np.array([0.02, -0.01])))
+    with np.load(tmp_path / "ground_truth.npz") as gt:
+        assert sorted(gt.files) == ["robot_ids", "states", "time"]
+        assert gt["time"].dtype == gt["states"].dtype == np.float64
+        np.testing.assert_array_equal(gt["time"], np.array(t_ref))
+        np.testing.assert_array_equal(gt["states"], np.array(states_ref))
+        np.testing.assert_array_equal(gt["robot_ids"], np.array(s.robot_ids))
+    assert not (tmp_path / ".spool").exists()

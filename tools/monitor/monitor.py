@@ -28,6 +28,7 @@ from formation.net.shell import ProcessShell, setup_logging
 from formation.options import MonitorOptions
 from formation.results import RunRecord
 from formation.schedule import Schedule
+from formation.spool import HeapTrimmer, remove_spool, spool_dir
 from formation.stats import percentile
 
 log = logging.getLogger("formation.monitor")
@@ -59,7 +60,10 @@ class Monitor:
         self.last_s: dict[int, Any] = {r: (0.0, 0.0) for r in self.followers}
         self.last_rho: dict[int, Any] = {r: (0.0, 0.0) for r in self.followers}
         self.diag: dict[str, dict[str, Any]] = {}
-        self.record = RunRecord.empty(s)
+        # the full-rate record, in files under OUT/.spool/monitor-<pid>/ (flat memory in long runs)
+        self.spool = spool_dir(shell.options.out, shell.role) if shell.options.out is not None else None
+        self.record = RunRecord.empty(s, self.spool)
+        self.trimmer = HeapTrimmer()  # freed heap back to the system every ~10 s (glibc keeps it)
         self.next_sample_step = 0
         self.next_control_step = 0
         self.give_up_steps = s.rates.physics_hz // 2  # wall clock: an instant 0.5 s old is lost for good
@@ -341,6 +345,7 @@ class Monitor:
         while not self.complete and not self.shell.stopping:
             items = self.shell.inbox.drain(0.2)
             self._take(items)
+            self.trimmer.maybe()
             if self.recorder is not None:
                 own = dict(self.shell.bus.rejected)
                 if sum(own.values()) > self._rejected_seen.get("monitor", 0):
@@ -376,6 +381,12 @@ class Monitor:
 
     def finish(self, out: Path | None) -> dict[str, Any] | None:
         """Write metrics.json and timeseries.npz into ``out`` (if given); return the metrics (None: no data)."""
+        try:
+            return self._results(out)
+        finally:
+            remove_spool(self.spool)  # the record's arrays (views of the files) stay readable while held
+
+    def _results(self, out: Path | None) -> dict[str, Any] | None:
         self._flush_remaining()
         record = self.record.finish()
         if len(record.t) == 0:

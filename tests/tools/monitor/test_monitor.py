@@ -10,6 +10,7 @@ import pytest
 from formation import scenario as scenario_mod
 from formation.faults import link_name
 from formation.net.inbox import Kind
+from formation.options import ProcessOptions
 from formation.results import RunRecord
 from formation.tools.monitor.monitor import Monitor
 from tests.fakes import FakeShell, arrival
@@ -118,3 +119,37 @@ def test_link_health_reads_each_graph_link_of_an_agents_diagnostics(s):
     assert all(health[(j, robot)] == "fresh" for j in hears[1:])
     mon._link_health(robot, links, 1.5)  # no new messages since: nothing lost in this period
     assert all(v == 0.0 for v in logged[-1][2].values())
+
+
+def test_a_spooled_monitor_writes_the_same_results_as_one_in_ram(tmp_path):
+    """With an out dir the record's rows are in files under OUT/.spool (flat memory in long runs);
+    timeseries.npz and metrics.json are those of the record kept in RAM, and the spool is gone."""
+    s = scenario_mod.load("paper-100hz").with_overrides(duration_s=0.5)
+    ids, followers = s.robot_ids, [f.id for f in s.followers]
+    rng = np.random.default_rng(3)
+    arrivals = []
+    for step in range(0, 500, 10):
+        for r in ids:
+            x = [float(v) for v in rng.normal(size=5)]
+            arrivals.append(arrival(Kind.SENSOR, {"robot": r, "step": step, "t_s": step / 1000, "state": x}))
+        arrivals += [_cmd(r, step) for r in ids] + [_share(r, step) for r in followers]
+    results = {}
+    for name, out in (("ram", None), ("spooled", tmp_path / "spooled")):
+        shell = FakeShell(s, "monitor")
+        if out is not None:
+            shell.options = ProcessOptions(clock="lockstep", out=out)
+        mon = Monitor(shell)
+        assert (mon.spool is None) == (out is None)
+        mon._take(arrivals)
+        assert mon.complete
+        if out is not None:
+            assert any(mon.spool.iterdir())
+        results[name] = mon.finish(tmp_path / name)
+        if out is not None:
+            assert not mon.record.states.flags.writeable  # a view of the file, not a copy
+            assert not (out / ".spool").exists()
+    assert results["spooled"] == results["ram"] and results["ram"]["samples"] == 50
+    with np.load(tmp_path / "ram" / "timeseries.npz") as a, np.load(tmp_path / "spooled" / "timeseries.npz") as b:
+        assert sorted(a.files) == sorted(b.files)
+        for key in a.files:
+            np.testing.assert_array_equal(a[key], b[key], err_msg=key)
