@@ -36,9 +36,16 @@ SPOOL_DIR = ".spool"  # under a run's out dir: OUT/.spool/<role>/
 TRIM_PERIOD_S = 10.0
 
 
-def spool_dir(out: Path | str, role: str) -> Path:
-    """Where ``role``'s spool files go in a run's out dir (one directory per process)."""
-    return Path(out) / SPOOL_DIR / f"{role.replace('/', '-')}-{os.getpid()}"
+def spool_dir(out: Path | str, role: str) -> Path | None:
+    """``role``'s spool directory in a run's out dir (one per process), made now; None (keep the rows
+    in memory, with a warning) when it cannot be made."""
+    directory = Path(out) / SPOOL_DIR / f"{role.replace('/', '-')}-{os.getpid()}"
+    try:
+        directory.mkdir(parents=True, exist_ok=True)
+    except OSError as exc:
+        log.warning("cannot spool into %s (%s): the run's rows stay in memory", directory, exc.strerror or exc)
+        return None
+    return directory
 
 
 class SpooledRows:

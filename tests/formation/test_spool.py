@@ -142,3 +142,10 @@ def test_trim_heap_runs_and_the_trimmer_waits_its_period():
     trimmer.next_s = 0.0
     trimmer.maybe()
     assert trimmer.calls == 1
+
+
+def test_an_out_dir_that_cannot_hold_a_spool_keeps_the_rows_in_memory(tmp_path, caplog):
+    blocker = tmp_path / "file"
+    blocker.write_text("not a directory")
+    assert spool_dir(blocker, "monitor") is None
+    assert "cannot spool into" in caplog.text and "stay in memory" in caplog.text
