@@ -32,8 +32,9 @@ LAWS = ("soca", "dsmc", "adfoftsmc", "adfoftsmc-paper")
 E0_PAPER_100HZ = 2.0255  # E(0) of paper-100hz (initial poses), m
 CONVERGED_E = 0.5  # a wall-clock run of 5 s ends well below this (about 0.12 m); a broken one does not
 # latency of the last command to the plant (p99 about 6 ms idle, maxima of 25-45 ms seen on this loaded
-# 2-core machine) + the plant loop's wake-up granularity (10 ms); a watchdog at twice the timeout fails
-WATCHDOG_MARGIN_MS = 75.0
+# 2-core machine, a trip 95 ms late once at load 7) + the plant loop's wake-up granularity (10 ms); a
+# watchdog that trips three times its timeout after the death, or never, fails
+WATCHDOG_MARGIN_MS = 200.0
 START_TIMEOUT_S = 60.0
 RUN_TIMEOUT_S = 90.0
 

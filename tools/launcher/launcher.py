@@ -16,6 +16,7 @@ SIGKILL, each with a timeout, so no process is left behind.
 from __future__ import annotations
 
 import os
+import shutil
 import signal
 import subprocess
 import sys
@@ -354,6 +355,8 @@ class Launcher:
             for s, h in old.items():
                 signal.signal(s, h)
         wall = time.time() - t_start
+        # every child has ended: a spool a killed process left behind (OUT/.spool/<role>-<pid>/) goes too
+        shutil.rmtree(self.out / ".spool", ignore_errors=True)
         if self.refused:
             raise BadInput(self.refused)
         if self.failure is None and not self.interrupted:
