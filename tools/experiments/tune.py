@@ -14,9 +14,11 @@ scenario fragment), ``DIR/scenario.toml`` (the whole scenario with them, loadabl
 from __future__ import annotations
 
 import dataclasses
+import functools
 import json
 import math
 import os
+import statistics
 import time
 import tomllib
 import warnings
@@ -95,25 +97,52 @@ def score(objective: tuple[str, ...], per_seed: list[dict[str, float]], tv_weigh
     return out
 
 
-def evaluate(job: dict[str, Any]) -> dict[str, Any]:
-    """One trial (runs in a worker process): every training seed, or fewer when pruned."""
+@functools.lru_cache(maxsize=4)
+def _base(scenario_toml: str, name: str) -> scenario_mod.Scenario:
+    """The study's base scenario, parsed once per worker process."""
+    return scenario_mod.parse(tomllib.loads(scenario_toml), name)
+
+
+def run_seed(job: dict[str, Any]) -> dict[str, Any]:
+    """One training run of one trial (runs in a worker process): the measures of seed ``job["seed"]``."""
     from formation.simulation import simulate
 
-    base = scenario_mod.parse(tomllib.loads(job["scenario_toml"]), job["scenario_name"])
-    try:
-        s = tuned_scenario(base, job["law"], job["params"], job["budget"])
-    except (ScenarioError, ValueError) as exc:
-        return {"error": str(exc), "per_seed": []}
-    per_seed = []
-    for seed in job["seeds"]:
-        record = simulate(s.with_overrides(seed=seed))
-        per_seed.append({"seed": seed, **_measures(record.metrics())})
+    s = tuned_scenario(_base(job["scenario_toml"], job["scenario_name"]), job["law"], job["params"], job["budget"])
+    record = simulate(s.with_overrides(seed=job["seed"]))
+    return {"seed": job["seed"], **_measures(record.metrics())}
+
+
+def evaluate_batch(jobs: list[dict[str, Any]], pool: ProcessPoolExecutor | None = None) -> list[dict[str, Any]]:
+    """Every trial of a batch, each on every training seed or, pruned, on the first alone.
+
+    The unit of work is one run, not one trial, so the workers stay busy to the end of the batch
+    (a trial of five runs beside pruned trials of one left a worker idle for seconds): first the
+    first seed of every trial, then the other seeds of the trials not pruned. Each run is
+    deterministic and pruning looks only at the first seed, so the results are those of one trial
+    per job, in any order of completion."""
+    run = pool.map if pool is not None else map
+    results: list[dict[str, Any] | None] = [None] * len(jobs)
+    live = []
+    for i, job in enumerate(jobs):
+        try:  # gains the validator rejects: the trial fails here, without a run
+            tuned_scenario(_base(job["scenario_toml"], job["scenario_name"]), job["law"], job["params"], job["budget"])
+        except (ScenarioError, ValueError) as exc:
+            results[i] = {"error": str(exc), "per_seed": []}
+            continue
+        live.append(i)
+    firsts = list(run(run_seed, [{**jobs[i], "seed": jobs[i]["seeds"][0]} for i in live]))
+    rest: list[tuple[int, int]] = []
+    for i, first in zip(live, firsts):
+        job = jobs[i]
+        results[i] = {"per_seed": [first]}
         threshold = job.get("prune_above")
-        if threshold is not None and len(per_seed) == 1:
-            first = score(job["objective"], per_seed, job["tv_weight"])[0]
-            if first > threshold:
-                return {"per_seed": per_seed, "pruned": True}
-    return {"per_seed": per_seed}
+        if threshold is not None and score(job["objective"], [first], job["tv_weight"])[0] > threshold:
+            results[i]["pruned"] = True
+        else:
+            rest += [(i, seed) for seed in job["seeds"][1:]]
+    for (i, _), measures in zip(rest, run(run_seed, [{**jobs[i], "seed": seed} for i, seed in rest])):
+        results[i]["per_seed"].append(measures)
+    return results  # type: ignore[return-value]
 
 
 @dataclasses.dataclass
@@ -131,6 +160,9 @@ class TuneSpec:
     space: dict[str, Bound] | None = None
     tv_weight: float = TV_WEIGHT
     prune_factor: float = 0.0  # single objective: stop after the first seed if worse than this x the best
+    # single objective: stop after the first seed if worse than the median first-seed score of the
+    # trials told so far (Optuna's MedianPruner rule at the first step), once startup_trials are told
+    prune_median: bool = False
     latency_ms: float | None = None
     loss: float | None = None
     startup_trials: int = 16
@@ -143,6 +175,8 @@ class TuneSpec:
             raise ScenarioError(f"--trials {self.trials} / --batch {self.batch}: must be >= 1")
         if self.prune_factor and (len(self.objective) > 1 or self.prune_factor < 1):
             raise ScenarioError(f"--prune {self.prune_factor}: needs one objective and a factor >= 1")
+        if self.prune_median and (len(self.objective) > 1 or self.prune_factor):
+            raise ScenarioError("--prune median: needs one objective (and no factor)")
 
 
 def _sampler(spec: TuneSpec, done: int):
@@ -226,6 +260,20 @@ def _best_value(study) -> float | None:
     return min(done) if done else None
 
 
+def prune_threshold(spec: TuneSpec, study) -> float | None:
+    """The first-seed score above which a trial of the next batch skips its other seeds (None: none
+    is pruned). Only trials told before the batch count, so the study stays deterministic."""
+    if spec.prune_median:
+        firsts = []
+        for t in study.get_trials(deepcopy=False):
+            first = (t.user_attrs.get("per_seed") or [None])[0] if t.state.is_finished() else None
+            if first is not None and all(isinstance(first.get(k), (int, float)) for k in ("ise", "itae", "tv")):
+                firsts.append(score(spec.objective, [first], spec.tv_weight)[0])
+        return statistics.median(firsts) if len(firsts) >= spec.startup_trials else None
+    best = _best_value(study) if spec.prune_factor and len(spec.objective) == 1 else None
+    return spec.prune_factor * best if best is not None else None
+
+
 def run_study(spec: TuneSpec, progress: bool = True) -> dict[str, Any]:
     """Run (or continue) the study up to ``spec.trials`` finished trials; write DIR's files; return tune.json."""
     spec.space = spec.space if spec.space is not None else parse_space(spec.controller, None)
@@ -242,8 +290,7 @@ def run_study(spec: TuneSpec, progress: bool = True) -> dict[str, Any]:
     try:
         while (done := _counted(study)) < spec.trials:
             asked = [study.ask(dists) for _ in range(min(spec.batch, spec.trials - done))]
-            best = _best_value(study) if len(spec.objective) == 1 else None
-            threshold = spec.prune_factor * best if spec.prune_factor and best is not None else None
+            threshold = prune_threshold(spec, study)
             jobs = [
                 {
                     "scenario_toml": scenario_toml,
@@ -258,7 +305,7 @@ def run_study(spec: TuneSpec, progress: bool = True) -> dict[str, Any]:
                 }
                 for t in asked
             ]
-            results = list(pool.map(evaluate, jobs)) if pool else [evaluate(j) for j in jobs]
+            results = evaluate_batch(jobs, pool)
             for t, res in zip(asked, results):  # told in the order asked: the history does not depend on timing
                 _tell(study, t, res, spec)
             if progress:

@@ -135,3 +135,24 @@ def test_paired_permutation_test():
     a = rng.normal(size=12)
     assert paired_permutation_p(a, a) == 1.0
     assert paired_permutation_p(a + 5.0, a) == pytest.approx(2 / 2**12)  # only the all-same signs are as extreme
+
+
+def test_median_pruning_cuts_trials_above_the_median_first_seed_and_stays_deterministic(tmp_path):
+    spec = dict(trials=10, train_seeds=(1, 2), startup_trials=4, batch=2, prune_median=True)
+    one = tune.run_study(_spec(tmp_path / "a", workers=1, **spec), progress=False)
+    two = tune.run_study(_spec(tmp_path / "b", workers=2, **spec), progress=False)
+    assert _trials(one) == _trials(two)
+    rows = one["trials"]
+    assert all(len(r["per_seed"]) == 2 for r in rows[:4])  # before startup_trials are told: no pruning
+    pruned = [r for r in rows if r["state"] == "pruned"]
+    assert pruned, "no trial pruned: the test would not see the rule"
+    for r in pruned:
+        # its first seed was worse than the median first-seed ISE of the trials told before its batch
+        before = [q["per_seed"][0]["ise"] for q in rows if q["number"] < r["number"] - r["number"] % 2]
+        assert len(r["per_seed"]) == 1 and r["per_seed"][0]["ise"] > float(np.median(before))
+    assert all(len(r["per_seed"]) == 2 for r in rows if r["state"] == "complete")
+
+
+def test_median_pruning_needs_one_objective(tmp_path):
+    with pytest.raises(ScenarioError, match="--prune median: needs one objective"):
+        tune.run_study(_spec(tmp_path, objective=("ise", "tv"), prune_median=True), progress=False)

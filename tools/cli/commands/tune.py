@@ -7,6 +7,15 @@ from collections.abc import Callable
 from pathlib import Path
 
 
+def _prune_factor(text: str) -> float:
+    from formation.config import ScenarioError
+
+    try:
+        return float(text)
+    except ValueError:
+        raise ScenarioError(f"--prune {text!r}: a factor like 1.25, or median") from None
+
+
 def _cmd_tune(args: argparse.Namespace) -> int:
     import os
     import resource
@@ -44,7 +53,8 @@ def _cmd_tune(args: argparse.Namespace) -> int:
         workers=args.workers,
         space=None if args.controller == "all" else parse_space(args.controller, args.space),
         tv_weight=args.tv_weight,
-        prune_factor=args.prune,
+        prune_factor=0.0 if args.prune == "median" else _prune_factor(args.prune),
+        prune_median=args.prune == "median",
         latency_ms=args.latency_ms,
         loss=args.loss,
         duration_s=args.duration,
@@ -110,7 +120,11 @@ def register(sub: argparse._SubParsersAction) -> dict[str, Callable[[argparse.Na
     p.add_argument("--workers", type=int, default=0, metavar="P", help="processes (0: one per CPU)")
     p.add_argument("--space", default=None, metavar="SPEC", help="override: GAIN=LOW:HIGH[:log|:lin],...")
     p.add_argument(
-        "--prune", type=float, default=0.0, metavar="F", help="skip the other seeds when seed 1 scores > F x the best"
+        "--prune",
+        default="0",
+        metavar="F|median",
+        help="skip the other seeds when seed 1 scores > F x the best, or (median) worse than the median "
+        "seed-1 score of the trials so far",
     )
     p.add_argument("--duration", type=float, default=None, metavar="S", help="override the scenario's duration")
     p.add_argument("--latency-ms", type=float, default=None, metavar="MS", help="delay on every share link")
