@@ -38,7 +38,7 @@ from formation.options import PlantOptions
 from formation.results import Rows
 from formation.schedule import Schedule
 from formation.spool import HeapTrimmer, SpooledRows, remove_spool, spool_dir
-from formation.stats import percentile
+from formation.stats import LIVE_WINDOW, newest, percentile
 from formation.team import PlantCore
 
 log = logging.getLogger("formation.plant")
@@ -144,9 +144,10 @@ class PlantProcess:
             log.warning("t = %.3f s: %s", ev["t_s"], ev["text"])
         self._events_logged = len(self.core.events)
 
-    def diagnostics(self, elapsed_wall: float | None = None) -> dict[str, Any]:
-        lat = self.lateness_ms
-        loop = self.loop_latency_ms
+    def diagnostics(self, elapsed_wall: float | None = None, window: int | None = None) -> dict[str, Any]:
+        """The plant's figures; latency figures over the ``window`` newest values (None: all kept)."""
+        lat = newest(self.lateness_ms, window)
+        loop = newest(self.loop_latency_ms, window)
         return {
             "role": self.shell.role,
             "clock": self.shell.clock,
@@ -249,7 +250,7 @@ class PlantProcess:
             advance_to(min(int((now - t0) * hz), sched.total_steps))
             self._log_events()
             if now >= next_diag:
-                self.send_diag("diag", {"role": self.shell.role, "body": self.diagnostics(now - t0)})
+                self.send_diag("diag", {"role": self.shell.role, "body": self.diagnostics(now - t0, LIVE_WINDOW)})
                 next_diag = now + DIAG_PERIOD_S
                 self.trimmer.maybe()
 

@@ -26,7 +26,7 @@ from formation.net import wire
 from formation.net.inbox import Arrival, Kind
 from formation.net.shell import ProcessShell
 from formation.schedule import Schedule
-from formation.stats import percentile
+from formation.stats import LIVE_WINDOW, newest, percentile
 from formation.team import ControlStep
 from formation.team.divergence import check_step
 
@@ -159,7 +159,7 @@ class ControlLoop:
             check_step(res, self.role)
         except Diverged as exc:
             self.diverged = exc.as_dict()
-            self.send_diag("diag", {"role": self.role, "body": self.diagnostics()})
+            self.send_diag("diag", {"role": self.role, "body": self.diagnostics(LIVE_WINDOW)})
             raise
         self.shell.bus.admission.known_step(step)  # before the command that lets the plant go on
         self.send_cmd("cmd", wire.command_fields(res.command, res.u))
@@ -207,7 +207,7 @@ class ControlLoop:
         self._feed_until(step)
         self._run_step(k, step)
         if (k + 1) % self.sched.ticks_per_second == 0:  # once per simulated second
-            self.send_diag("diag", {"role": self.role, "body": self.diagnostics()})
+            self.send_diag("diag", {"role": self.role, "body": self.diagnostics(LIVE_WINDOW)})
 
     def _missing(self, want_sample: int, want_share: int | None) -> list[str]:
         """What tick's inputs have not arrived (raw: whether the network's faults let them through is
@@ -283,18 +283,19 @@ class ControlLoop:
             self._run_step(k, sched.tick_step(k))
             self.k_next = k + 1
         if now >= self.next_diag_s:
-            self.send_diag("diag", {"role": self.role, "body": self.diagnostics()})
+            self.send_diag("diag", {"role": self.role, "body": self.diagnostics(LIVE_WINDOW)})
             self.next_diag_s = now + DIAG_PERIOD_S
 
     # ------------------------------------------------------------ reporting
-    def diagnostics(self) -> dict[str, Any]:
-        """This loop's and its core's figures (JSON-ready: string keys)."""
+    def diagnostics(self, window: int | None = None) -> dict[str, Any]:
+        """This loop's and its core's figures (JSON-ready: string keys); latency figures over the
+        ``window`` newest values (None: all kept)."""
 
         def us(values: deque[float], q: float) -> float:
-            return (percentile(values, q) or 0.0) * 1e6
+            return (percentile(newest(values, window), q) or 0.0) * 1e6
 
         def ms(values: deque[float], q: float) -> float:
-            return (percentile(values, q) or 0.0) * 1e3
+            return (percentile(newest(values, window), q) or 0.0) * 1e3
 
         return {
             "role": self.role,
@@ -307,7 +308,7 @@ class ControlLoop:
             "compute_us_p50": us(self.compute_s, 50),
             "compute_us_p99": us(self.compute_s, 99),
             "input_age_ms": {
-                str(j): {"p50": ms(a, 50), "p99": ms(a, 99), "max": max(a) * 1e3 if a else None}
+                str(j): {"p50": ms(a, 50), "p99": ms(a, 99), "max": max(newest(a, window)) * 1e3 if a else None}
                 for j, a in self.ages.items()
             },
             "rejected": dict(self.shell.bus.rejected),
