@@ -26,6 +26,7 @@ from formation.net import wire
 from formation.net.inbox import Arrival, Kind
 from formation.net.shell import ProcessShell
 from formation.schedule import Schedule
+from formation.spool import HeapTrimmer
 from formation.stats import LIVE_WINDOW, newest, percentile
 from formation.team import ControlStep
 from formation.team.divergence import check_step
@@ -33,6 +34,9 @@ from formation.team.divergence import check_step
 log = logging.getLogger("formation.control")
 
 DIAG_PERIOD_S = 1.0
+# one per process (a hosting process runs many loops): freed heap back to the system every ~10 s,
+# which glibc would otherwise keep (the agents' memory grew in steps over a 30-minute soak)
+HEAP_TRIMMER = HeapTrimmer()
 
 
 class ControlCore(Protocol):
@@ -208,6 +212,7 @@ class ControlLoop:
         self._run_step(k, step)
         if (k + 1) % self.sched.ticks_per_second == 0:  # once per simulated second
             self.send_diag("diag", {"role": self.role, "body": self.diagnostics(LIVE_WINDOW)})
+            HEAP_TRIMMER.maybe()
 
     def _missing(self, want_sample: int, want_share: int | None) -> list[str]:
         """What tick's inputs have not arrived (raw: whether the network's faults let them through is
@@ -285,6 +290,7 @@ class ControlLoop:
         if now >= self.next_diag_s:
             self.send_diag("diag", {"role": self.role, "body": self.diagnostics(LIVE_WINDOW)})
             self.next_diag_s = now + DIAG_PERIOD_S
+            HEAP_TRIMMER.maybe()
 
     # ------------------------------------------------------------ reporting
     def diagnostics(self, window: int | None = None) -> dict[str, Any]:
