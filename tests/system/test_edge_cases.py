@@ -74,7 +74,12 @@ def test_a_well_formed_diag_with_a_bad_body_is_counted_not_raised():
         reject=lambda reason, detail: rejected.update([reason]),
     )
     shell = SimpleNamespace(
-        scenario=paper100(), bus=bus, inbox=SimpleNamespace(handler=lambda kind: None), clock="wall"
+        scenario=paper100(),
+        bus=bus,
+        inbox=SimpleNamespace(handler=lambda kind: None),
+        clock="wall",
+        role="monitor",
+        options=SimpleNamespace(out=None),  # no out dir: the record stays in memory
     )
     recorder = SimpleNamespace(
         log_event=lambda *a, **k: None,
