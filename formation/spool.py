@@ -192,3 +192,8 @@ class HeapTrimmer:
             self.next_s = now + self.period_s
             self.calls += 1
             trim_heap()
+
+
+# One per process (a hosting process runs many control loops; the plant and the monitor call it too):
+# freed heap back to the system every ~10 s, which glibc would otherwise keep.
+HEAP_TRIMMER = HeapTrimmer()

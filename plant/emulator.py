@@ -37,7 +37,7 @@ from formation.net.shell import Kind, ProcessShell, role_file, setup_logging
 from formation.options import PlantOptions
 from formation.results import Rows
 from formation.schedule import Schedule
-from formation.spool import HeapTrimmer, SpooledRows, remove_spool, spool_dir
+from formation.spool import HEAP_TRIMMER, SpooledRows, remove_spool, spool_dir
 from formation.stats import LIVE_WINDOW, newest, percentile
 from formation.team import PlantCore
 
@@ -75,7 +75,6 @@ class PlantProcess:
         samples = self.sched.sensor_samples + 1
         self.gt_t = self._rows((), samples, "time")
         self.gt_states = self._rows((len(self.robots), 5), samples, "states")
-        self.trimmer = HeapTrimmer()  # freed heap back to the system every ~10 s (glibc keeps it)
         self.published_wall: dict[int, float] = {}  # sensor step -> wall time it went out
         self.loop_latency_ms: deque[float] = deque(maxlen=200_000)
         self.lateness_ms: deque[float] = deque(maxlen=200_000)
@@ -184,7 +183,7 @@ class PlantProcess:
             if instant.sensor:
                 self._publish_samples()
             if instant.control:
-                self.trimmer.maybe()
+                HEAP_TRIMMER.maybe()
                 if not sched.samples_are_clock:
                     self.send_clock("clock", {"step": core.step, "t_s": core.t_s})
                 self._wait_commands(core.step)
@@ -252,7 +251,7 @@ class PlantProcess:
             if now >= next_diag:
                 self.send_diag("diag", {"role": self.shell.role, "body": self.diagnostics(now - t0, LIVE_WINDOW)})
                 next_diag = now + DIAG_PERIOD_S
-                self.trimmer.maybe()
+                HEAP_TRIMMER.maybe()
 
     # ------------------------------------------------------------ ending
     def halt(self, reason: str, max_s: float = 3.0) -> None:

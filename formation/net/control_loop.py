@@ -17,7 +17,7 @@ from __future__ import annotations
 import logging
 import time
 from collections import deque
-from collections.abc import Callable, Iterable
+from collections.abc import Callable, Iterable, Sequence
 from typing import Any, Protocol
 
 from formation.errors import Diverged, LockstepTimeout
@@ -26,7 +26,7 @@ from formation.net import wire
 from formation.net.inbox import Arrival, Kind
 from formation.net.shell import ProcessShell
 from formation.schedule import Schedule
-from formation.spool import HeapTrimmer
+from formation.spool import HEAP_TRIMMER
 from formation.stats import LIVE_WINDOW, newest, percentile
 from formation.team import ControlStep
 from formation.team.divergence import check_step
@@ -34,9 +34,6 @@ from formation.team.divergence import check_step
 log = logging.getLogger("formation.control")
 
 DIAG_PERIOD_S = 1.0
-# one per process (a hosting process runs many loops): freed heap back to the system every ~10 s,
-# which glibc would otherwise keep (the agents' memory grew in steps over a 30-minute soak)
-HEAP_TRIMMER = HeapTrimmer()
 
 
 class ControlCore(Protocol):
@@ -297,11 +294,14 @@ class ControlLoop:
         """This loop's and its core's figures (JSON-ready: string keys); latency figures over the
         ``window`` newest values (None: all kept)."""
 
-        def us(values: deque[float], q: float) -> float:
-            return (percentile(newest(values, window), q) or 0.0) * 1e6
+        compute = newest(self.compute_s, window)
+        ages = {j: newest(a, window) for j, a in self.ages.items()}
 
-        def ms(values: deque[float], q: float) -> float:
-            return (percentile(newest(values, window), q) or 0.0) * 1e3
+        def us(values: Sequence[float], q: float) -> float:
+            return (percentile(values, q) or 0.0) * 1e6
+
+        def ms(values: Sequence[float], q: float) -> float:
+            return (percentile(values, q) or 0.0) * 1e3
 
         return {
             "role": self.role,
@@ -311,11 +311,11 @@ class ControlLoop:
             "ticks_skipped": self.ticks_skipped,
             "ticks_on_deadline": self.ticks_on_deadline,
             "wrong_sender": self.wrong_sender,
-            "compute_us_p50": us(self.compute_s, 50),
-            "compute_us_p99": us(self.compute_s, 99),
+            "compute_us_p50": us(compute, 50),
+            "compute_us_p99": us(compute, 99),
             "input_age_ms": {
-                str(j): {"p50": ms(a, 50), "p99": ms(a, 99), "max": max(newest(a, window)) * 1e3 if a else None}
-                for j, a in self.ages.items()
+                str(j): {"p50": ms(a, 50), "p99": ms(a, 99), "max": max(a) * 1e3 if a else None}
+                for j, a in ages.items()
             },
             "rejected": dict(self.shell.bus.rejected),
             "rejected_by_sender": self.shell.bus.rejected_by_sender(),

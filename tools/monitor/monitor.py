@@ -28,7 +28,7 @@ from formation.net.shell import ProcessShell, setup_logging
 from formation.options import MonitorOptions
 from formation.results import RunRecord
 from formation.schedule import Schedule
-from formation.spool import HeapTrimmer, remove_spool, spool_dir
+from formation.spool import HEAP_TRIMMER, remove_spool, spool_dir
 from formation.stats import percentile
 
 log = logging.getLogger("formation.monitor")
@@ -63,7 +63,6 @@ class Monitor:
         # the full-rate record, in files under OUT/.spool/monitor-<pid>/ (flat memory in long runs)
         self.spool = spool_dir(shell.options.out, shell.role) if shell.options.out is not None else None
         self.record = RunRecord.empty(s, self.spool)
-        self.trimmer = HeapTrimmer()  # freed heap back to the system every ~10 s (glibc keeps it)
         self.next_sample_step = 0
         self.next_control_step = 0
         self.give_up_steps = s.rates.physics_hz // 2  # wall clock: an instant 0.5 s old is lost for good
@@ -118,27 +117,11 @@ class Monitor:
                     self.log_lag_s.append(time.time() - a.envelope.sent_s)
                 continue
             if kind is cmd:
-                step = f["step"]
-                if step < self.next_control_step:  # its row is written (or given up): kept, it never leaves
-                    self.late_messages += 1
-                    continue
-                got = commands.get(step)
-                if got is None:
-                    got = commands[step] = {}
-                got[f["robot"]] = f
+                self._file(commands, f)
                 continue
             if kind is share:
-                step = f["step"]
                 latency[f["robot"]].append((a.time_s - a.envelope.sent_s) * 1000.0)
-                # e.g. the leader's share after the followers' completed the row: filing it would
-                # keep one entry per tick for the whole run (the monitor's memory grew with it)
-                if step < self.next_control_step:
-                    self.late_messages += 1
-                    continue
-                got = shares.get(step)
-                if got is None:
-                    got = shares[step] = {}
-                got[f["robot"]] = f
+                self._file(shares, f)
                 continue
             if kind is Kind.ALIVE:
                 if self.recorder is not None:  # leaving once the run is complete is its normal end (INFO)
@@ -230,6 +213,19 @@ class Monitor:
             self.recorder.log_links(t, health, latency, loss)
 
     # ------------------------------------------------------------ assembly
+    def _file(self, by_step: dict[int, dict[int, dict[str, Any]]], f: dict[str, Any]) -> None:
+        """File a command or share under its step, unless that step's row is written (or given up):
+        there it would stay for the whole run (e.g. the leader's share, often after the followers'
+        completed the row: one entry per tick, and the monitor's memory grew with it)."""
+        step = f["step"]
+        if step < self.next_control_step:
+            self.late_messages += 1
+            return
+        got = by_step.get(step)
+        if got is None:
+            got = by_step[step] = {}
+        got[f["robot"]] = f
+
     def _take_sample(self, robot: int, f: dict[str, Any]) -> None:
         """File a sample under its sensor instant: its own step, or (off the grid, wall clock) the
         instant of the sensor period it was measured in."""
@@ -345,7 +341,7 @@ class Monitor:
         while not self.complete and not self.shell.stopping:
             items = self.shell.inbox.drain(0.2)
             self._take(items)
-            self.trimmer.maybe()
+            HEAP_TRIMMER.maybe()
             if self.recorder is not None:
                 own = dict(self.shell.bus.rejected)
                 if sum(own.values()) > self._rejected_seen.get("monitor", 0):
