@@ -20,6 +20,7 @@ from typing import Any
 
 import numpy as np
 
+from .. import compiled_physics
 from ..faults import FaultInjector
 from ..messages import SensorSample, WheelCommand
 from ..robot import ParamArrays, head_velocity, rk4_step, rk4_steps_scalar, scalar_params, torques_for_acceleration
@@ -67,6 +68,11 @@ class PlantCore:
         self._block_pos = 0
         self._scalar_params = [scalar_params(p) for p in params]
         self._scalar_physics = len(self.robots) <= SCALAR_PHYSICS_MAX_ROBOTS
+        # the compiled physics (same bits as the scalar one, any number of robots), where switched on
+        self._compiled = compiled_physics.kernel() if compiled_physics.enabled() else None
+        if self._compiled is not None:
+            self._scalar_physics = True
+            self._kernel_params = np.array(self._scalar_params, dtype=float).reshape(len(self.robots), 5)
         self.step = 0
         self._row = {r: k for k, r in enumerate(self.robots)}
         self._velocity_targets: dict[int, tuple[float, float]] = {}  # row -> (v_mps, omega_radps)
@@ -94,7 +100,7 @@ class PlantCore:
         for k, (rng, b) in enumerate(zip(self._rngs, self._bounds)):
             block[:, k, :] = rng.uniform(-b, b, size=(_DISTURBANCE_BLOCK, 3))
         self._block, self._block_pos = block, 0
-        if self._scalar_physics:
+        if self._scalar_physics and self._compiled is None:
             self._block_rows = block.transpose(1, 0, 2).tolist()
 
     # ------------------------------------------------------------ commands
@@ -281,7 +287,19 @@ class PlantCore:
         if self._block_pos == self._block.shape[0]:
             self._refill()
         n = min(n, self._block.shape[0] - self._block_pos)
+        self._scalar_steps(n)
+        self._block_pos += n
+        self.step += n
+        return n
+
+    def _scalar_steps(self, n: int) -> None:
+        """``n`` physics steps of every robot from the block's current row, torques held (scalar or compiled)."""
         pos, h = self._block_pos, self.h
+        if self._compiled is not None:
+            states = np.array(self.states, dtype=float)  # a new array: a caller may hold the old one
+            self._compiled(states, self.tau, self._block, pos, n, self._kernel_params, h)
+            self.states = states
+            return
         taus = self.tau.tolist()
         self.states = np.array(
             [
@@ -289,9 +307,6 @@ class PlantCore:
                 for k, row in enumerate(self.states.tolist())
             ]
         )
-        self._block_pos += n
-        self.step += n
-        return n
 
     def _advance_one(self) -> None:
         """One physics step with everything that may happen at it (deliveries, watchdog, servo, braking)."""
@@ -307,14 +322,7 @@ class PlantCore:
         if self._block_pos == self._block.shape[0]:
             self._refill()
         if self._scalar_physics:
-            pos, h = self._block_pos, self.h
-            taus = self.tau.tolist()
-            self.states = np.array(
-                [
-                    rk4_steps_scalar(row, taus[k], self._block_rows[k][pos : pos + 1], self._scalar_params[k], h)
-                    for k, row in enumerate(self.states.tolist())
-                ]
-            )
+            self._scalar_steps(1)
         else:
             self.states = rk4_step(self.states, self.tau, self._block[self._block_pos], self.params, self.h)
         self._block_pos += 1

@@ -35,13 +35,14 @@ CORE_LAWS = ("soca", "dsmc", "adfoftsmc", "adfoftsmc-paper")
 BASELINE_ENV = "FORMATION_BENCH_BASELINE"  # a checkout of another revision (its root), measured alongside
 
 
-def _core_run(root: str, name: str, law: str, memory: str, duration_s: float) -> dict:
+def _core_run(root: str, name: str, law: str, memory: str, duration_s: float, compiled: bool = False) -> dict:
     import json
     import os
     import subprocess
     import sys
 
-    env = dict(os.environ, PYTHONPATH=root)
+    # the compiled physics (formation/compiled_physics.py) is switched on in the child by its variable
+    env = dict(os.environ, PYTHONPATH=root, FORMATION_COMPILED_PHYSICS="1" if compiled else "0")
     out = subprocess.run(
         [sys.executable, "-c", _CORE_CHILD, name, law, memory, str(duration_s)],
         env=env,
@@ -68,16 +69,22 @@ def bench_core(duration_s: float | None) -> None:
     that other jobs on the machine inflate it less than wall time would. With the environment variable
     FORMATION_BENCH_BASELINE set to the root of another checkout (``git worktree add DIR REV``), every
     configuration is also measured on that code, alternately in the same command, and the speed-up printed.
+    With Numba installed (the ``fast`` extra), each configuration is measured a second time with the
+    compiled physics that the workers of tune, sweep and reproduce use (same bits), and its speed-up printed.
     """
     import os
     from pathlib import Path
+
+    from formation import compiled_physics
 
     here = str(Path(scenario_mod.__file__).resolve().parents[1])  # the root that holds this formation package
     baseline = os.environ.get(BASELINE_ENV)
     print(f"In-process reference simulation: simulated s per CPU s of the process (load {_load()})")
     if baseline:
         print(f"  baseline: {baseline} (measured alternately with this code, {here})")
+    compiled = compiled_physics.available()
     head = f"  {'scenario':12s} {'law':16s} {'memory':8s} {'this code':>18s}"
+    head += f" {'compiled physics':>18s} {'speed-up':>8s}" if compiled else ""
     print(head + (f" {'baseline':>18s} {'speed-up':>8s}" if baseline else ""))
     for name in ("paper", "paper-100hz"):
         duration = duration_s if duration_s is not None else scenario_mod.load(name).duration_s
@@ -85,13 +92,20 @@ def bench_core(duration_s: float | None) -> None:
             for memory in ("full", "bounded") if law.startswith("adfoftsmc") else ("-",):
                 now = _core_run(here, name, law, memory, duration)
                 line = f"  {name:12s} {law:16s} {memory:8s} {_factor(now, duration):>18s}"
+                if compiled:
+                    fast = _core_run(here, name, law, memory, duration, compiled=True)
+                    line += f" {_factor(fast, duration):>18s} {_ratio(now, fast):>8s}"
                 if baseline:
                     old = _core_run(baseline, name, law, memory, duration)
-                    ratio = old["cpu_s"] / now["cpu_s"] if "error" not in old and "error" not in now else None
-                    line += f" {_factor(old, duration):>18s} {f'{ratio:.2f}x' if ratio else 'n/a':>8s}"
+                    line += f" {_factor(old, duration):>18s} {_ratio(old, now):>8s}"
                 print(line, flush=True)
     print(f"  (load {_load()} at the end)")
     _core_parts()
+
+
+def _ratio(slow: dict, fast: dict) -> str:
+    """``slow``'s CPU time over ``fast``'s, as a speed-up."""
+    return "n/a" if "error" in slow or "error" in fast else f"{slow['cpu_s'] / fast['cpu_s']:.2f}x"
 
 
 def _load() -> str:
@@ -114,6 +128,19 @@ def _core_parts() -> None:
     plant.advance(n)
     per = (time.process_time() - t0) / n
     print(f"Plant physics: {per * 1e6:.1f} us CPU per physics step for {len(s.robot_ids)} robots")
+    from formation import compiled_physics
+
+    before = compiled_physics.enabled()
+    if compiled_physics.enable(True):
+        plant = PlantCore(s)
+        for r in s.robot_ids:
+            plant.last_command_step[plant._row[r]] = 10**9
+        plant.advance(10)  # the kernel's first call out of the figure
+        t0 = time.process_time()
+        plant.advance(n)
+        fast = (time.process_time() - t0) / n
+        print(f"  compiled physics: {fast * 1e6:.1f} us CPU per physics step ({per / fast:.1f}x)")
+    compiled_physics.enable(before)
     print("One controller step per agent (mean over the first N steps; full fractional memory grows):")
     for c in CORE_LAWS:
         sc = s.with_overrides(controller=c)

@@ -29,8 +29,10 @@ def run_point(args: tuple[str, str, Point, str, bool]) -> dict[str, Any]:
     spec = load_spec(Path(spec_path))
     base = scenario_mod.parse(_tomllib.loads(base_text), spec.base)
     s = point_scenario(base, spec, point)
+    from formation import compiled_physics
     from formation.simulation import simulate
 
+    compiled_physics.enable()  # many points per worker: the compiled physics pays (same bits)
     record = simulate(s)
     run_dir = Path(out) / "runs" / point.id
     record.save(run_dir)

@@ -105,8 +105,10 @@ def _base(scenario_toml: str, name: str) -> scenario_mod.Scenario:
 
 def run_seed(job: dict[str, Any]) -> dict[str, Any]:
     """One training run of one trial (runs in a worker process): the measures of seed ``job["seed"]``."""
+    from formation import compiled_physics
     from formation.simulation import simulate
 
+    compiled_physics.enable()  # thousands of runs per worker: the compiled physics pays (same bits)
     s = tuned_scenario(_base(job["scenario_toml"], job["scenario_name"]), job["law"], job["params"], job["budget"])
     record = simulate(s.with_overrides(seed=job["seed"]))
     return {"seed": job["seed"], **_measures(record.metrics())}

@@ -62,8 +62,10 @@ def _defaults_of(tuned: scenario_mod.Scenario, law: str) -> scenario_mod.Scenari
 
 def _run(job: tuple[str, int, dict[str, float], str | None]) -> dict[str, float]:
     """One evaluation run; with a cache folder, a run already made (same scenario, seed, faults) is read back."""
+    from formation import compiled_physics
     from formation.simulation import simulate
 
+    compiled_physics.enable()  # many runs per worker: the compiled physics pays (same bits)
     text, seed, net, cache = job
     path = None
     if cache is not None:
