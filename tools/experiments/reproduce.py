@@ -13,14 +13,13 @@ from pathlib import Path
 from typing import Any
 
 from formation import scenario as scenario_mod
-from formation.metrics import PAPER_TABLE1
+from formation.metrics import INDICES, PAPER_TABLE1
 from formation.results import finite_or_null
 from formation.simulation import simulate
 from formation.tools.analysis.conventions import convention_note
 from formation.tools.cli.progress import Progress
 
 CONTROLLERS = ("soca", "dsmc", "adfoftsmc", "adfoftsmc-paper")
-INDICES = ("RMSE", "ISE", "ITSE", "ITAE", "IAE")
 
 
 def table(results: dict[str, dict[str, Any]]) -> dict[str, Any]:
