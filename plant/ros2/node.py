@@ -172,5 +172,5 @@ class Ros2Subscription:
 def _undeclare(entity) -> None:
     try:
         entity.undeclare()
-    except Exception:  # already undeclared, or the session is closing
-        pass
+    except zenoh.ZError as exc:  # already undeclared, or the session is closing: nothing left to undo
+        log.debug("undeclaring %s failed: %s", type(entity).__name__, exc)

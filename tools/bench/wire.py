@@ -126,10 +126,13 @@ def _per_call_us(fn: Callable[[], object], n: int, repeat: int = 5) -> float:
 
 
 def _swallow(fn: Callable[[], object]) -> Callable[[], None]:
+    """``fn`` with any exception swallowed, on purpose: the benchmark times the reject path too
+    (a decoder raising on a bad message is the figure measured, not a failure to report)."""
+
     def call() -> None:
         try:
             fn()
-        except Exception:
+        except Exception:  # on purpose: the raise is what is timed (see the docstring)
             pass
 
     return call

@@ -13,14 +13,19 @@ of a robot already seen is dropped after one dictionary look-up.
 
 from __future__ import annotations
 
+import logging
 import threading
 from collections.abc import Callable, Iterable
 from typing import Any
+
+import zenoh
 
 from formation.net import wire, wire_checks
 from formation.net.wire_schema import SCHEMA_VERSION
 
 EVENT_KIND = "wire_v1"
+
+log = logging.getLogger("formation.launcher")
 
 
 def robot_of_sensor_key(key: str) -> int | None:
@@ -100,5 +105,5 @@ class RobotSideVersions:
             sub, self._subscriber = self._subscriber, None
             try:
                 sub.undeclare()
-            except Exception:  # a session already closing: nothing left to undeclare
-                pass
+            except zenoh.ZError as exc:  # a session already closing: nothing left to undeclare
+                log.debug("launcher: undeclaring the wire-version subscriber failed: %s", exc)
