@@ -3,7 +3,8 @@
 A run directory is what ``formation run``, ``simulate``, ``reproduce`` (one per law) or ``sweep
 --rerun`` wrote: ``metrics.json`` always, ``timeseries.npz`` (the monitor's or the simulation's
 series), ``ground_truth.npz`` (networked runs: the plant's true states), ``scenario.toml``
-(networked runs) and ``recording.rrd``. Reading never writes into the directory.
+(networked runs, ``formation simulate`` and sweep points; not ``reproduce``) and ``recording.rrd``.
+Reading never writes into the directory.
 
 Arrays, as in ``timeseries.npz`` (robot axes in ``robot_ids`` order: the followers, then the
 leader last; follower axes in ``follower_ids`` order):
@@ -70,7 +71,7 @@ class Run:
     series: dict[str, np.ndarray]  # timeseries.npz, by key ({} when the file is absent)
     ground_truth: dict[str, np.ndarray] | None  # ground_truth.npz (``time``, ``states``), or None
     events: list[dict[str, Any]]  # safe stops, resumes, watchdog trips...: t_s, robot, kind, text
-    scenario_text: str | None  # scenario.toml as written by the run, or None (``simulate`` writes none)
+    scenario_text: str | None  # scenario.toml as the run wrote it; None: ``reproduce``, ``RunRecord.save``
     robot_ids: tuple[int, ...] = field(default=())  # followers first, the leader last
 
     @property
@@ -116,9 +117,10 @@ class Run:
     def scenario(self):
         """The run's :class:`formation.scenario.Scenario`, parsed from its scenario.toml.
 
-        Runs without one (``simulate``, ``reproduce``) fall back to the built-in scenario named in
-        metrics.json with its controller, seed and duration, if its robots match the recorded ones;
-        otherwise (or for a file scenario) RunDirError: the scenario cannot be known.
+        Runs without one (``reproduce``, a ``RunRecord.save`` of :func:`formation.api.simulate`) fall
+        back to the built-in scenario named in metrics.json with its controller, seed and duration, if
+        its robots match the recorded ones; otherwise (or for a file scenario) RunDirError: the
+        scenario cannot be known.
         """
         from formation import scenario as scenario_mod
         from formation.config import ScenarioError
