@@ -6,12 +6,15 @@ access-control policy allows). Configurations are measured in interleaved rounds
 round starting with another one), so the machine's state (core placement changes round trips by 3x
 from run to run here) affects them alike; compare the ratios. Printed, never asserted.
 
-    python -m formation.tools.bench.secure [--n 300] [--rounds 3] [--rate-hz 100]
+    formation bench secure [--pings 300] [--rounds 3] [--rate-hz 100]
+
+Its options are the ``formation bench`` command's (tools/cli/main.py); ``python -m
+formation.tools.bench.secure [OPTIONS]`` is the same command, and how the benchmark starts its
+echoing child (``... secure echo CONFIG PING PONG N``).
 """
 
 from __future__ import annotations
 
-import argparse
 import json
 import subprocess
 import sys
@@ -202,13 +205,9 @@ def main(argv: list[str] | None = None) -> int:
     if len(argv) == 5 and argv[0] == "echo":
         _echo(argv[1], argv[2], argv[3], int(argv[4]))
         return 0
-    p = argparse.ArgumentParser(prog="python -m formation.tools.bench.secure", description=__doc__)
-    p.add_argument("--n", type=int, default=300, help="pings per configuration and round")
-    p.add_argument("--rounds", type=int, default=3)
-    p.add_argument("--rate-hz", type=float, default=100.0, help="ping rate (the loop runs at 100 Hz)")
-    args = p.parse_args(argv)
-    bench_secure(args.n, args.rounds, args.rate_hz)
-    return 0
+    from formation.tools.cli.main import main as formation_main
+
+    return formation_main(["bench", "secure", *argv])  # the options are defined once, there
 
 
 if __name__ == "__main__":

@@ -157,6 +157,12 @@ def _cmd_snapshot(args: argparse.Namespace) -> int:
 
 
 def _cmd_bench(args: argparse.Namespace) -> int:
+    if args.what == "secure":  # its options are its own (bench.main passes only the shared ones)
+        from formation.tools.bench.secure import bench_secure
+
+        given = {"n": args.pings, "rounds": args.rounds, "rate_hz": args.rate_hz}
+        bench_secure(**{k: v for k, v in given.items() if v is not None})  # unset: bench_secure's defaults
+        return 0
     from formation.tools.bench import bench
 
     return bench.main(args.what, args.duration, profile=args.profile, robots=args.robots, minutes=args.minutes)
@@ -319,6 +325,9 @@ def build_parser() -> argparse.ArgumentParser:
     )
     p.add_argument("--robots", type=int, default=None, metavar="N", help="monitor: robots of the replayed team (20)")
     p.add_argument("--minutes", type=float, default=30.0, metavar="M", help="soak: length of the run (default 30)")
+    p.add_argument("--pings", type=int, default=None, metavar="N", help="secure: pings per configuration, round (300)")
+    p.add_argument("--rounds", type=int, default=None, metavar="R", help="secure: interleaved rounds (3)")
+    p.add_argument("--rate-hz", type=float, default=None, metavar="HZ", help="secure: ping rate (100, the loop's rate)")
     commands["bench"] = _cmd_bench
 
     import importlib

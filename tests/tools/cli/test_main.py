@@ -135,3 +135,13 @@ def test_the_robot_example_is_a_valid_scenario(capsys):
 
 if __name__ == "__main__":
     sys.exit(pytest.main([__file__, "-q"]))
+
+
+def test_bench_secure_takes_its_options_from_formation_bench(capsys, monkeypatch):
+    from formation.tools.bench import secure
+
+    calls: list[dict] = []
+    monkeypatch.setattr(secure, "bench_secure", lambda **kw: calls.append(kw))
+    assert _run(capsys, "bench", "secure", "--pings", "40", "--rate-hz", "50")[0] == 0
+    assert secure.main(["--rounds", "2"]) == 0  # `python -m formation.tools.bench.secure` is the same command
+    assert calls == [{"n": 40, "rate_hz": 50.0}, {"rounds": 2}]  # what is not given: bench_secure's defaults
