@@ -16,7 +16,7 @@ from __future__ import annotations
 from collections.abc import Iterator
 from dataclasses import dataclass
 
-from .scenario import Scenario
+from .scenario import Rates, Scenario
 
 
 @dataclass(frozen=True)
@@ -43,14 +43,13 @@ class Schedule:
 
     @classmethod
     def of(cls, scenario: Scenario) -> Schedule:
-        r = scenario.rates
-        return cls(
-            r.physics_hz,
-            r.steps(r.control_hz),
-            r.steps(r.sensor_hz),
-            r.control_hz // r.share_hz,
-            scenario.control_ticks,
-        )
+        return cls.of_rates(scenario.rates, scenario.control_ticks)
+
+    @classmethod
+    def of_rates(cls, r: Rates, ticks: int) -> Schedule:
+        """The timetable of rates ``r`` over ``ticks`` control ticks (a robot side rebuilds it from a
+        version 2 ``start``, whose rates rule)."""
+        return cls(r.physics_hz, r.steps(r.control_hz), r.steps(r.sensor_hz), r.control_hz // r.share_hz, ticks)
 
     @property
     def total_steps(self) -> int:

@@ -13,6 +13,7 @@ from ..formation_error import local_formation_error
 from ..messages import NO_PATH, SensorSample, SharedState
 from ..robot import head_velocity_scalar
 from ..scenario import Scenario
+from ..schedule import Schedule
 from .actuation import actuate, rest_command
 from .common import EVENTS_KEPT, add_event
 from .control_step import ControlStep, idle_step
@@ -41,8 +42,7 @@ class FollowerCore(Receiver):
         self.started = False  # first step with a path to the leader done
         self.graph_hops = g.hops_from_leader()[robot]
         self.max_hops = len(scenario.robot_ids)
-        self.control_steps = scenario.rates.steps(scenario.rates.control_hz)
-        self.share_every = scenario.rates.control_hz // scenario.rates.share_hz
+        self.schedule = Schedule.of(scenario)  # which ticks make a share
         self.announced = False  # the one optimistic share before the first data (see _brake)
         self.stopped = False
         self.waiting_steps = 0  # steps before the first path to the leader
@@ -186,7 +186,7 @@ class FollowerCore(Receiver):
         # together instead of one hop at a time; after that, no path means NO_PATH (a silent leader is
         # noticed downstream within two control periods).
         hops = self.graph_hops if not (self.started or self.announced) else NO_PATH
-        if (step // self.control_steps) % self.share_every == 0:  # only a share that is sent counts
+        if self.schedule.shares_at(self.schedule.tick_of(step)):  # only a share that is sent counts
             self.announced = True
         share = SharedState(self.robot, step, sample.t_s, z, v, u, _ZERO2, hops)
         ages = {j: age for j, (_, age) in usable.items()}

@@ -23,6 +23,7 @@ Its diag (``diag/<role>`` at 1 Hz, ``OUT/diag/<role file>.json`` at exit) carrie
 
 from __future__ import annotations
 
+import dataclasses
 import logging
 import threading
 import time
@@ -59,9 +60,9 @@ class Ros2Bridge:
             if r not in s.robot_ids:
                 raise BadInput(f"--robots: robot {r} is not in {s.source} (robots: {', '.join(map(str, s.robot_ids))})")
         self.leader_id = s.leader.id
-        sched = Schedule.of(s)
-        self.physics_hz, self.sensor_hz, self.control_hz = sched.physics_hz, s.rates.sensor_hz, s.rates.control_hz
-        self.end_step = sched.total_steps
+        self.sched = Schedule.of(s)  # the run's timetable (a version 2 start's rates replace it)
+        self.physics_hz, self.sensor_hz, self.control_hz = self.sched.physics_hz, s.rates.sensor_hz, s.rates.control_hz
+        self.end_step = self.sched.total_steps
         self.command_timeout_s = s.plant.command_timeout_ms / 1000.0
         self.t0: float | None = None
         self.started_wall: float | None = None
@@ -147,7 +148,7 @@ class Ros2Bridge:
                 wire_checks.check_stamp("cmd", fields, self.physics_hz)
                 if self.t0 is not None:
                     latest = wire_checks.latest_allowed_step(
-                        "wall", self.physics_hz, self.physics_hz // self.control_hz, t0_wall_s=self.t0, now_wall_s=now
+                        "wall", self.physics_hz, self.sched.control_steps, t0_wall_s=self.t0, now_wall_s=now
                     )
                     wire_checks.check_not_future(fields["step"], latest)
             except WireError as exc:
@@ -199,6 +200,9 @@ class Ros2Bridge:
                 self.physics_hz = int(f["physics_hz"])
                 self.sensor_hz = int(f.get("sensor_hz", self.sensor_hz))
                 self.control_hz = int(f.get("control_hz", self.control_hz))
+                hz = {"physics_hz": self.physics_hz, "sensor_hz": self.sensor_hz, "control_hz": self.control_hz}
+                rates = dataclasses.replace(self.shell.scenario.rates, **hz)
+                self.sched = Schedule.of_rates(rates, self.sched.ticks)  # its steps; the end: end_step, below
                 self.end_step = round(float(f["duration_s"]) * self.physics_hz)
                 for g in self.gates.values():
                     g.physics_hz, g.sensor_hz, g.end_step = self.physics_hz, self.sensor_hz, self.end_step
