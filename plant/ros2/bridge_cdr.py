@@ -27,36 +27,36 @@ class CdrError(ValueError):
     """A payload that is not the CDR of the expected message."""
 
 
+class Pose3D(NamedTuple):
+    """A geometry_msgs/Pose: position (m) and orientation quaternion, in the CDR's field order."""
+
+    x: float
+    y: float
+    z: float
+    qx: float
+    qy: float
+    qz: float
+    qw: float
+
+
 class OdometrySample(NamedTuple):
     """The fields of a nav_msgs/Odometry the bridge uses (stamp in s since the UNIX epoch, SI units)."""
 
     stamp_s: float
     frame_id: str
     child_frame_id: str
-    x: float
-    y: float
-    z: float
-    qx: float
-    qy: float
-    qz: float
-    qw: float
+    pose: Pose3D  # the axle centre in frame_id
     vx: float  # body frame (child_frame_id), m/s
     vy: float
     wz: float  # rad/s
 
 
 class PoseSample(NamedTuple):
-    """A geometry_msgs/PoseStamped (e.g. from motion capture): stamp in s, position in m."""
+    """A geometry_msgs/PoseStamped (e.g. from motion capture): stamp in s, the pose in frame_id."""
 
     stamp_s: float
     frame_id: str
-    x: float
-    y: float
-    z: float
-    qx: float
-    qy: float
-    qz: float
-    qw: float
+    pose: Pose3D
 
 
 class _Reader:
@@ -153,17 +153,17 @@ def decode_odometry(payload: bytes) -> OdometrySample:
     r._align(8)
     if len(r.data) - r.pos != 85 * 8:
         raise CdrError(f"nav_msgs/Odometry: {len(r.data) - r.pos} bytes after the frame ids, expected {85 * 8}")
-    x, y, z, qx, qy, qz, qw = struct.unpack_from(r.order + "7d", r.data, r.pos)
+    pose = Pose3D._make(struct.unpack_from(r.order + "7d", r.data, r.pos))
     vx, vy, _vz, _wx, _wy, wz = struct.unpack_from(r.order + "6d", r.data, r.pos + 43 * 8)
-    _finite("nav_msgs/Odometry", (x, y, z, qx, qy, qz, qw, vx, vy, wz))
-    return OdometrySample(stamp, frame_id, child, x, y, z, qx, qy, qz, qw, vx, vy, wz)
+    _finite("nav_msgs/Odometry", (*pose, vx, vy, wz))
+    return OdometrySample(stamp, frame_id, child, pose, vx, vy, wz)
 
 
 def decode_pose_stamped(payload: bytes) -> PoseSample:
     r = _Reader(payload, "geometry_msgs/PoseStamped")
     stamp = r.stamp_s()
     frame_id = r.string()
-    x, y, z, qx, qy, qz, qw = r.float64s(7)
+    pose = Pose3D._make(r.float64s(7))
     r.done()
-    _finite("geometry_msgs/PoseStamped", (x, y, z, qx, qy, qz, qw))
-    return PoseSample(stamp, frame_id, x, y, z, qx, qy, qz, qw)
+    _finite("geometry_msgs/PoseStamped", pose)
+    return PoseSample(stamp, frame_id, pose)

@@ -19,7 +19,7 @@ from __future__ import annotations
 import math
 from typing import NamedTuple
 
-from .bridge_cdr import OdometrySample, PoseSample
+from .bridge_cdr import OdometrySample, Pose3D, PoseSample
 
 
 class Pose2D(NamedTuple):
@@ -74,8 +74,13 @@ def head_velocity(theta: float, v: float, omega: float, d: float) -> tuple[float
     return v * c - d * omega * s, v * s + d * omega * c
 
 
+def planar(pose: Pose3D) -> Pose2D:
+    """The ground-plane part of a ROS pose: (x, y) and the yaw of its quaternion."""
+    return Pose2D(pose.x, pose.y, yaw_from_quaternion(pose.qx, pose.qy, pose.qz, pose.qw))
+
+
 def odom_pose(sample: OdometrySample) -> Pose2D:
-    return Pose2D(sample.x, sample.y, yaw_from_quaternion(sample.qx, sample.qy, sample.qz, sample.qw))
+    return planar(sample.pose)
 
 
 def head_state_from_odom(sample: OdometrySample, origin: Pose2D, d: float) -> HeadState:
@@ -89,6 +94,6 @@ def head_state_from_odom(sample: OdometrySample, origin: Pose2D, d: float) -> He
 
 def head_state_from_mocap(pose: PoseSample, v: float, omega: float, d: float) -> HeadState:
     """World-frame head state from a motion-capture pose of the axle centre and the odometry's (v, omega)."""
-    world = Pose2D(pose.x, pose.y, yaw_from_quaternion(pose.qx, pose.qy, pose.qz, pose.qw))
+    world = planar(pose.pose)
     hx, hy = head_point(world, d)
     return HeadState(pose.stamp_s, hx, hy, world.theta, v, omega)

@@ -88,7 +88,8 @@ class Ros2RobotLink:
         payload is counted as ``<topic>_malformed`` and gives None."""
         try:
             msg = decode(payload)
-            _check_quaternion(msg.qx, msg.qy, msg.qz, msg.qw)
+            q = msg.pose
+            _check_quaternion(q.qx, q.qy, q.qz, q.qw)
         except bridge_cdr.CdrError:
             self.counters[f"{topic}_malformed"] += 1
             return None

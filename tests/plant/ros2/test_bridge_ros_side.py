@@ -71,14 +71,14 @@ def test_odometry_decoder_reads_rosbags_bytes(frame, child, little_endian):
     s = bridge_cdr.decode_odometry(rosbags_odometry(frame, child, little_endian))
     assert s.stamp_s == pytest.approx(1_700_000_123.456, abs=1e-6)
     assert (s.frame_id, s.child_frame_id) == (frame, child)
-    assert (s.x, s.y, s.z, s.qz, s.qw) == (1.5, -0.25, 0.01, math.sin(0.35), math.cos(0.35))
+    assert (s.pose.x, s.pose.y, s.pose.z, s.pose.qz, s.pose.qw) == (1.5, -0.25, 0.01, math.sin(0.35), math.cos(0.35))
     assert (s.vx, s.vy, s.wz) == (0.2, 0.01, -0.7)
 
 
 def test_pose_stamped_decoder_reads_rosbags_bytes():
     msg = T["geometry_msgs/msg/PoseStamped"](header=_header(5, 6, "world"), pose=_pose(1, 2, 3, 0, 0, 0, 1))
     p = bridge_cdr.decode_pose_stamped(bytes(STORE.serialize_cdr(msg, "geometry_msgs/msg/PoseStamped")))
-    assert (p.frame_id, p.x, p.y, p.z, p.qw) == ("world", 1.0, 2.0, 3.0, 1.0)
+    assert (p.frame_id, p.pose) == ("world", bridge_cdr.Pose3D(1.0, 2.0, 3.0, 0.0, 0.0, 0.0, 1.0))
     assert p.stamp_s == pytest.approx(5.000000006)
 
 
@@ -113,8 +113,8 @@ ORIGIN = Pose2D(1.0, 2.0, math.pi / 2)  # the scenario's pose of the axle centre
 
 
 def odom_sample(x, y, yaw, v=0.0, w=0.0, stamp=10.0) -> bridge_cdr.OdometrySample:
-    return bridge_cdr.OdometrySample(stamp, "odom", "base_footprint", x, y, 0.0, 0.0, 0.0,
-                                     math.sin(yaw / 2), math.cos(yaw / 2), v, 0.0, w)  # fmt: skip
+    pose = bridge_cdr.Pose3D(x, y, 0.0, 0.0, 0.0, math.sin(yaw / 2), math.cos(yaw / 2))
+    return bridge_cdr.OdometrySample(stamp, "odom", "base_footprint", pose, v, 0.0, w)
 
 
 def test_robot_started_at_scenario_pose_reports_world_head_positions():
@@ -148,7 +148,9 @@ def test_axle_from_head_inverts_head_point_and_compose_wraps():
 
 
 def test_mocap_pose_gives_the_head_point_with_odometry_velocities():
-    pose = bridge_cdr.PoseSample(7.0, "world", 1.0, 2.0, 0.0, 0.0, 0.0, math.sin(math.pi / 4), math.cos(math.pi / 4))
+    pose = bridge_cdr.PoseSample(
+        7.0, "world", bridge_cdr.Pose3D(1.0, 2.0, 0.0, 0.0, 0.0, math.sin(math.pi / 4), math.cos(math.pi / 4))
+    )
     st = bridge_frames.head_state_from_mocap(pose, 0.1, -0.2, D)
     assert st == pytest.approx((7.0, 1.0, 2.0 + D, math.pi / 2, 0.1, -0.2))
 
