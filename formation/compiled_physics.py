@@ -1,9 +1,9 @@
 """The robots' RK4 physics compiled with Numba (the optional ``fast`` extra), bit-identical to Python's.
 
-:func:`rk4_block` is :func:`formation.robot.rk4_steps_scalar` for every robot of a plant in one
-call: the same floating-point operations in the same order, on IEEE doubles, with the same libm
-``cos`` and ``sin`` (Numba is used without ``fastmath``, so nothing is reordered or contracted into
-fused multiply-adds). The results are the same bits; ``tests/formation/test_compiled_physics.py``
+:func:`kernel` is :func:`formation.robot.rk4_block`, the plant's scalar physics, compiled: one source
+for both, so the same floating-point operations in the same order, on IEEE doubles, with the same
+libm ``cos`` and ``sin`` (Numba is used without ``fastmath``, so nothing is reordered or contracted
+into fused multiply-adds). The results are the same bits; ``tests/formation/test_compiled_physics.py``
 checks that on random states and on whole runs.
 
 Why it exists: in an in-process run of the paper team at 100 Hz control and 1 kHz physics, the
@@ -18,7 +18,6 @@ Without Numba installed, everything runs on the Python physics with the same res
 
 from __future__ import annotations
 
-import math
 import os
 from collections.abc import Callable
 
@@ -55,59 +54,14 @@ def enabled() -> bool:
 
 
 def kernel() -> Callable:
-    """:func:`rk4_block`, compiled on the first call (Numba's on-disk cache makes later processes quick)."""
+    """:func:`formation.robot.rk4_block` compiled, on the first call (Numba's on-disk cache makes later
+    processes quick). Its arguments are numpy arrays: states (robots, 5), taus (robots, 2), blocks
+    (robots, steps, 3), params (robots, 5)."""
     global _kernel
     if _kernel is None:
         import numba
 
+        from .robot import rk4_block
+
         _kernel = numba.njit(cache=True, nogil=True)(rk4_block)
     return _kernel
-
-
-def rk4_block(states, taus, block, pos, n, params, h) -> None:  # pragma: no cover - run compiled
-    """``n`` RK4 steps of ``h`` s for every robot row, torques held, in place on ``states``.
-
-    ``states``: (robots, 5) of x, y (m), theta (rad), v (m/s), omega (rad/s); ``taus``: (robots, 2)
-    wheel torques (N m, index 0 the right wheel); ``block``: (steps, robots, 3) disturbances, rows
-    ``pos .. pos + n - 1`` used; ``params``: (robots, 5) of :func:`formation.robot.scalar_params`.
-    Written exactly as :func:`formation.robot.rk4_steps_scalar` (keep the two the same, operation by
-    operation: the bit-identity test fails otherwise).
-    """
-    for k in range(states.shape[0]):
-        x, y, th, v, w = states[k, 0], states[k, 1], states[k, 2], states[k, 3], states[k, 4]
-        d, r, big_r, m, yaw = params[k, 0], params[k, 1], params[k, 2], params[k, 3], params[k, 4]
-        push = (taus[k, 0] + taus[k, 1]) / r
-        turn = big_r * (taus[k, 0] - taus[k, 1]) / r
-        half = 0.5 * h
-        sixth = h / 6.0
-        for j in range(pos, pos + n):
-            dx, dy, dz = block[j, k, 0], block[j, k, 1], block[j, k, 2]
-            c, s = math.cos(th), math.sin(th)
-            a0 = c * v - d * s * w
-            a1 = s * v + d * c * w
-            a3 = (push - (c * dx + s * dy)) / m
-            a4 = (turn - (d * (c * dy - s * dx) + dz)) / yaw
-            th2, v2, w2 = th + half * w, v + half * a3, w + half * a4
-            c, s = math.cos(th2), math.sin(th2)
-            b0 = c * v2 - d * s * w2
-            b1 = s * v2 + d * c * w2
-            b3 = (push - (c * dx + s * dy)) / m
-            b4 = (turn - (d * (c * dy - s * dx) + dz)) / yaw
-            th3, v3, w3 = th + half * w2, v + half * b3, w + half * b4
-            c, s = math.cos(th3), math.sin(th3)
-            c0 = c * v3 - d * s * w3
-            c1 = s * v3 + d * c * w3
-            c3 = (push - (c * dx + s * dy)) / m
-            c4 = (turn - (d * (c * dy - s * dx) + dz)) / yaw
-            th4, v4, w4 = th + h * w3, v + h * c3, w + h * c4
-            c, s = math.cos(th4), math.sin(th4)
-            d0 = c * v4 - d * s * w4
-            d1 = s * v4 + d * c * w4
-            d3 = (push - (c * dx + s * dy)) / m
-            d4 = (turn - (d * (c * dy - s * dx) + dz)) / yaw
-            x = x + sixth * (a0 + 2.0 * (b0 + c0) + d0)
-            y = y + sixth * (a1 + 2.0 * (b1 + c1) + d1)
-            th = th + sixth * (w + 2.0 * (w2 + w3) + w4)
-            v = v + sixth * (a3 + 2.0 * (b3 + c3) + d3)
-            w = w + sixth * (a4 + 2.0 * (b4 + c4) + d4)
-        states[k, 0], states[k, 1], states[k, 2], states[k, 3], states[k, 4] = x, y, th, v, w

@@ -242,48 +242,66 @@ def rk4_step_scalar(
 def rk4_steps_scalar(
     state: list[float], tau: list[float], dists: list[list[float]], p: tuple[float, ...], h: float
 ) -> list[float]:
-    """:func:`rk4_step_scalar` applied once per disturbance of ``dists`` (torques held), bit-identical to it.
+    """:func:`rk4_step_scalar` applied once per disturbance of ``dists`` (torques held), bit-identical to it."""
+    rows = [list(state)]
+    rk4_block(rows, [tau], [dists], 0, len(dists), [p], h)
+    return rows[0]
 
-    The stages are written out (no call per stage, the robot's constants read once): the same
-    operations in the same order as :func:`_rates` and :func:`rk4_step_scalar`, so the same bits.
+
+def rk4_block(states, taus, blocks, pos: int, n: int, params, h: float) -> None:
+    """``n`` RK4 steps of ``h`` s for every robot row ``k``, torques held, in place on ``states``.
+
+    ``states[k]``: x, y (m), theta (rad), v (m/s), omega (rad/s), overwritten; ``taus[k]``: wheel
+    torques (N m, index 0 the right wheel); ``blocks[k][pos : pos + n]``: the disturbances of the
+    steps; ``params[k]``: :func:`scalar_params`. Lists of Python floats here (the plant's scalar
+    physics), or the same as numpy arrays when compiled by Numba
+    (:mod:`formation.compiled_physics`): this one source serves both, so both give the same bits.
+
+    :func:`rk4_step_scalar`'s operations in the same order, with the stages written out (no call
+    per stage, the robot's constants read once), so the same bits as it and as :func:`rk4_step`.
+    A non-finite theta is the one difference: Python's ``math.cos`` raises, compiled code gives NaN
+    (the plant's state checks stop a run long before).
     """
     cos, sin = math.cos, math.sin
-    x, y, th, v, w = state
-    d, r, big_r, m, yaw = p
-    push = (tau[0] + tau[1]) / r
-    turn = big_r * (tau[0] - tau[1]) / r
     half = 0.5 * h
     sixth = h / 6.0
-    for dx, dy, dz in dists:
-        c, s = cos(th), sin(th)
-        a0 = c * v - d * s * w
-        a1 = s * v + d * c * w
-        a3 = (push - (c * dx + s * dy)) / m
-        a4 = (turn - (d * (c * dy - s * dx) + dz)) / yaw
-        th2, v2, w2 = th + half * w, v + half * a3, w + half * a4
-        c, s = cos(th2), sin(th2)
-        b0 = c * v2 - d * s * w2
-        b1 = s * v2 + d * c * w2
-        b3 = (push - (c * dx + s * dy)) / m
-        b4 = (turn - (d * (c * dy - s * dx) + dz)) / yaw
-        th3, v3, w3 = th + half * w2, v + half * b3, w + half * b4
-        c, s = cos(th3), sin(th3)
-        c0 = c * v3 - d * s * w3
-        c1 = s * v3 + d * c * w3
-        c3 = (push - (c * dx + s * dy)) / m
-        c4 = (turn - (d * (c * dy - s * dx) + dz)) / yaw
-        th4, v4, w4 = th + h * w3, v + h * c3, w + h * c4
-        c, s = cos(th4), sin(th4)
-        d0 = c * v4 - d * s * w4
-        d1 = s * v4 + d * c * w4
-        d3 = (push - (c * dx + s * dy)) / m
-        d4 = (turn - (d * (c * dy - s * dx) + dz)) / yaw
-        x = x + sixth * (a0 + 2.0 * (b0 + c0) + d0)
-        y = y + sixth * (a1 + 2.0 * (b1 + c1) + d1)
-        th = th + sixth * (w + 2.0 * (w2 + w3) + w4)
-        v = v + sixth * (a3 + 2.0 * (b3 + c3) + d3)
-        w = w + sixth * (a4 + 2.0 * (b4 + c4) + d4)
-    return [x, y, th, v, w]
+    for k in range(len(states)):
+        row = states[k]
+        x, y, th, v, w = row
+        d, r, big_r, m, yaw = params[k]
+        tau_r, tau_l = taus[k]
+        push = (tau_r + tau_l) / r
+        turn = big_r * (tau_r - tau_l) / r
+        for dx, dy, dz in blocks[k][pos : pos + n]:
+            c, s = cos(th), sin(th)
+            a0 = c * v - d * s * w
+            a1 = s * v + d * c * w
+            a3 = (push - (c * dx + s * dy)) / m
+            a4 = (turn - (d * (c * dy - s * dx) + dz)) / yaw
+            th2, v2, w2 = th + half * w, v + half * a3, w + half * a4
+            c, s = cos(th2), sin(th2)
+            b0 = c * v2 - d * s * w2
+            b1 = s * v2 + d * c * w2
+            b3 = (push - (c * dx + s * dy)) / m
+            b4 = (turn - (d * (c * dy - s * dx) + dz)) / yaw
+            th3, v3, w3 = th + half * w2, v + half * b3, w + half * b4
+            c, s = cos(th3), sin(th3)
+            c0 = c * v3 - d * s * w3
+            c1 = s * v3 + d * c * w3
+            c3 = (push - (c * dx + s * dy)) / m
+            c4 = (turn - (d * (c * dy - s * dx) + dz)) / yaw
+            th4, v4, w4 = th + h * w3, v + h * c3, w + h * c4
+            c, s = cos(th4), sin(th4)
+            d0 = c * v4 - d * s * w4
+            d1 = s * v4 + d * c * w4
+            d3 = (push - (c * dx + s * dy)) / m
+            d4 = (turn - (d * (c * dy - s * dx) + dz)) / yaw
+            x = x + sixth * (a0 + 2.0 * (b0 + c0) + d0)
+            y = y + sixth * (a1 + 2.0 * (b1 + c1) + d1)
+            th = th + sixth * (w + 2.0 * (w2 + w3) + w4)
+            v = v + sixth * (a3 + 2.0 * (b3 + c3) + d3)
+            w = w + sixth * (a4 + 2.0 * (b4 + c4) + d4)
+        row[0], row[1], row[2], row[3], row[4] = x, y, th, v, w
 
 
 def _sigma(state: np.ndarray, d: float | np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray]:

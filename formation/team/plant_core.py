@@ -23,7 +23,7 @@ import numpy as np
 from .. import compiled_physics
 from ..faults import FaultInjector
 from ..messages import SensorSample, WheelCommand
-from ..robot import ParamArrays, head_velocity, rk4_step, rk4_steps_scalar, scalar_params, torques_for_acceleration
+from ..robot import ParamArrays, head_velocity, rk4_block, rk4_step, scalar_params, torques_for_acceleration
 from ..scalar import clip
 from ..scenario import Scenario
 from ..velocity_command import clip_setpoint, lag_increment, rim_limited
@@ -64,7 +64,8 @@ class PlantCore:
         self._bounds = np.array([p.disturbance_bound for p in params])
         self._rngs = [np.random.default_rng([scenario.seed, r]) for r in self.robots]
         self._block = np.zeros((0, len(self.robots), 3))
-        self._block_rows: list = []  # per robot, the same block as lists of floats (the scalar physics)
+        # per robot, the same block (robots, steps, 3): lists of floats for the scalar physics, an array compiled
+        self._block_rows: list | np.ndarray = []
         self._block_pos = 0
         self._scalar_params = [scalar_params(p) for p in params]
         self._scalar_physics = len(self.robots) <= SCALAR_PHYSICS_MAX_ROBOTS
@@ -100,7 +101,9 @@ class PlantCore:
         for k, (rng, b) in enumerate(zip(self._rngs, self._bounds)):
             block[:, k, :] = rng.uniform(-b, b, size=(_DISTURBANCE_BLOCK, 3))
         self._block, self._block_pos = block, 0
-        if self._scalar_physics and self._compiled is None:
+        if self._compiled is not None:
+            self._block_rows = np.ascontiguousarray(block.transpose(1, 0, 2))
+        elif self._scalar_physics:
             self._block_rows = block.transpose(1, 0, 2).tolist()
 
     # ------------------------------------------------------------ commands
@@ -297,16 +300,12 @@ class PlantCore:
         pos, h = self._block_pos, self.h
         if self._compiled is not None:
             states = np.array(self.states, dtype=float)  # a new array: a caller may hold the old one
-            self._compiled(states, self.tau, self._block, pos, n, self._kernel_params, h)
+            self._compiled(states, self.tau, self._block_rows, pos, n, self._kernel_params, h)
             self.states = states
             return
-        taus = self.tau.tolist()
-        self.states = np.array(
-            [
-                rk4_steps_scalar(row, taus[k], self._block_rows[k][pos : pos + n], self._scalar_params[k], h)
-                for k, row in enumerate(self.states.tolist())
-            ]
-        )
+        rows = self.states.tolist()
+        rk4_block(rows, self.tau.tolist(), self._block_rows, pos, n, self._scalar_params, h)
+        self.states = np.array(rows)
 
     def _advance_one(self) -> None:
         """One physics step with everything that may happen at it (deliveries, watchdog, servo, braking)."""

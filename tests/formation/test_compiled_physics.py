@@ -1,4 +1,4 @@
-"""The compiled physics gives the Python physics' bits: step by step, and over whole runs."""
+"""The compiled physics (robot.rk4_block through Numba) gives the Python physics' bits, step by step and in runs."""
 
 from __future__ import annotations
 
@@ -30,8 +30,8 @@ def test_kernel_equals_the_scalar_physics_bit_for_bit():
     kernel = compiled_physics.kernel()
     rng = np.random.default_rng(7)
     robots, block_len, h = 6, 256, 1e-3
-    block = rng.uniform(-2.0, 2.0, size=(block_len, robots, 3))
-    rows = block.transpose(1, 0, 2).tolist()
+    block = rng.uniform(-2.0, 2.0, size=(robots, block_len, 3))
+    rows = block.tolist()
     # the paper's robot (d, r, R, m, I - m d^2) and a TurtleBot3-sized one, perturbed per row
     base = np.array([[0.05, 0.0165, 0.0498, 0.032, 1.2e-5], [0.1, 0.033, 0.08, 1.0, 0.01]])
     for trial in range(60):
