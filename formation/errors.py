@@ -1,8 +1,11 @@
 """The failures a run can end with, each with the exit code the command line gives it.
 
-Library code raises these; only the CLI (``formation.tools.cli``) turns them into exit codes and
-one-line messages. Scenario files that do not validate raise :class:`formation.config.ScenarioError`
-(exit 2, like :class:`BadInput`).
+Library code raises these; only the CLI (``formation.tools.cli.main.run_command``) turns them into
+exit codes and one-line messages. The project's other error types derive from them, so that one
+``except FormationError`` maps every failure: :class:`BadInput` (exit 2) is the base of
+``config.ScenarioError``, ``outdir.OutDirError``, ``rundir.RunDirError``,
+``tools.docs.tables.DocsTableError`` and the ROS 2 commands' ``OptionError``; :class:`RunFailed`
+(exit 1) of ``tools.viewer.ViewerError`` and ``plant.ros2.session.SessionError``.
 """
 
 from __future__ import annotations

@@ -41,6 +41,8 @@ from typing import Any
 
 import numpy as np
 
+from .errors import BadInput
+
 # Column names of the 5-vector state and of the per-axis arrays, with units.
 STATE_QUANTITIES = ("x_m", "y_m", "theta_rad", "v_mps", "omega_radps")
 SERIES_QUANTITIES: dict[str, tuple[str, ...]] = {
@@ -58,7 +60,7 @@ ROBOT_AXIS.update(S="followers", rho="followers")
 TIMESERIES_KEYS = ("time", "states", "errors", "E", "time_control", "torques", "u", "S", "rho", "robot_ids")
 
 
-class RunDirError(ValueError):
+class RunDirError(BadInput):
     """A run directory (or a file in it) cannot be read. The message names the path and the problem."""
 
 

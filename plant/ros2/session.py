@@ -15,9 +15,11 @@ from pathlib import Path
 
 import zenoh
 
+from formation.errors import RunFailed
 
-class SessionError(RuntimeError):
-    """The Zenoh session could not be configured or opened (bad endpoint, unreadable file, ...)."""
+
+class SessionError(RunFailed, RuntimeError):
+    """The Zenoh session could not be configured or opened (bad endpoint, unreadable file, ...): exit 1."""
 
 
 def session_config(

@@ -69,3 +69,17 @@ def test_never_clears_the_current_directory_or_a_checkout(tmp_path, monkeypatch)
     with pytest.raises(OutDirError, match="git"):
         prepare_out(repo, overwrite=True)
     assert (work / "sub").is_dir() and (repo / ".git").is_dir()
+
+
+def test_a_command_that_reads_runs_never_clears_one(tmp_path):
+    run = tmp_path / "run"
+    run.mkdir()
+    (run / "metrics.json").write_text("{}")
+    for overwrite in (False, True):
+        with pytest.raises(OutDirError, match=f"^{run}: is a run directory; give formation plot another --out$"):
+            prepare_out(run, overwrite, reads_runs="formation plot")
+    assert (run / "metrics.json").exists()
+    other = tmp_path / "plots"
+    other.mkdir()
+    (other / "E.png").write_text("old")
+    assert prepare_out(other, overwrite=True, reads_runs="formation plot") == other and not any(other.iterdir())

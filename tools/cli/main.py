@@ -10,7 +10,6 @@ import os
 import sys
 from collections.abc import Callable, Sequence
 
-from formation.config import ScenarioError
 from formation.errors import EXIT_INTERRUPTED, BadInput, FormationError
 from formation.tools.cli.options import add_scenario_options, scenario_choice
 from formation.tools.cli.parser import OneLineParser
@@ -129,29 +128,19 @@ def _cmd_sweep(args: argparse.Namespace) -> int:
 
 
 def _cmd_view(args: argparse.Namespace) -> int:
-    from formation.tools.viewer import ViewerError, view
+    from formation.tools.viewer import view
 
-    try:
-        return view(args.target, web=args.web, port=args.port)
-    except ViewerError as exc:
-        print(f"formation view: {exc}", file=sys.stderr)
-        return 1
+    return view(args.target, web=args.web, port=args.port)  # a ViewerError: exit 1 (run_command)
 
 
 def _cmd_snapshot(args: argparse.Namespace) -> int:
-    from formation.tools.viewer import ViewerError
     from formation.tools.viewer.snapshot import snapshot
 
     try:
         w, h = (int(x) for x in args.size.lower().split("x"))
     except ValueError:
-        print(f"formation snapshot: --size {args.size!r}: expected WIDTHxHEIGHT, e.g. 1600x900", file=sys.stderr)
-        return 2
-    try:
-        path = snapshot(args.target, args.png, width=w, height=h, timeout_s=args.timeout)
-    except ViewerError as exc:
-        print(f"formation snapshot: {exc}", file=sys.stderr)
-        return 1
+        raise BadInput(f"--size {args.size!r}: expected WIDTHxHEIGHT, e.g. 1600x900") from None
+    path = snapshot(args.target, args.png, width=w, height=h, timeout_s=args.timeout)
     print(f"wrote {path}")
     return 0
 
@@ -353,17 +342,21 @@ def main(argv: Sequence[str] | None = None) -> int:
 
 
 def run_command(args: argparse.Namespace) -> int:
-    """Run the parsed command; a failure is one line on stderr and its exit code (formation.errors)."""
+    """Run the parsed command; a failure is one line on stderr and its exit code (formation.errors).
+
+    This is the one place failures become exit codes: every error type of the project is a
+    :class:`~formation.errors.FormationError` (scenario files, run directories, output directories,
+    viewers, docs tables, ROS 2 options and sessions included). The line starts with the command's
+    name (``_prog`` where a sub-command sets one, e.g. ``formation bridge ros2``).
+    """
+    name = getattr(args, "_prog", None) or f"formation {args.command}"
     try:
         return args._commands[args.command](args)
-    except ScenarioError as exc:
-        print(f"formation {args.command}: {exc}", file=sys.stderr)
-        return BadInput.exit_code
     except FormationError as exc:
-        print(f"formation {args.command}: {exc}", file=sys.stderr)
+        print(f"{name}: {exc}", file=sys.stderr)
         return exc.exit_code
     except KeyboardInterrupt:
-        print(f"formation {args.command}: interrupted", file=sys.stderr)
+        print(f"{name}: interrupted", file=sys.stderr)
         return EXIT_INTERRUPTED
     except BrokenPipeError:
         raise  # main() handles it: the reader left, nothing to report
@@ -371,7 +364,7 @@ def run_command(args: argparse.Namespace) -> int:
         # a path the user gave that is a directory, unreadable, on a full or read-only disk...:
         # one line naming it (a file named: the user's input, exit 2; otherwise a failure, exit 1)
         where = f"{exc.filename}: " if exc.filename else ""
-        print(f"formation {args.command}: {where}{exc.strerror or exc}", file=sys.stderr)
+        print(f"{name}: {where}{exc.strerror or exc}", file=sys.stderr)
         return BadInput.exit_code if exc.filename else 1
 
 

@@ -27,10 +27,12 @@ from collections.abc import Callable, Iterable
 from dataclasses import dataclass
 from pathlib import Path
 
+from formation.errors import BadInput
+
 MARKER = re.compile(r"<!-- (/?)table:([A-Za-z0-9][A-Za-z0-9_.-]*) -->")
 
 
-class DocsTableError(ValueError):
+class DocsTableError(BadInput):
     """A marker problem (unmatched, unknown name); the message names the file, line and table."""
 
 

@@ -27,6 +27,7 @@ from collections.abc import Iterator, Sequence
 from pathlib import Path
 from typing import IO, Any
 
+from formation.errors import RunFailed
 from formation.net.ports import LOOPBACK, free_port
 
 log = logging.getLogger(__name__)
@@ -36,8 +37,8 @@ STOP_TIMEOUT_S = 5.0  # SIGTERM, then SIGKILL after this long
 WEB_READY_TIMEOUT_S = 30.0  # the web viewer must answer HTTP within this long
 
 
-class ViewerError(Exception):
-    """A recording could not be shown, rendered or checked; the message says why."""
+class ViewerError(RunFailed):
+    """A recording could not be shown, rendered or checked; the message says why (exit code 1)."""
 
 
 class RecordingNotFoundError(ViewerError, FileNotFoundError):

@@ -145,3 +145,27 @@ def test_bench_secure_takes_its_options_from_formation_bench(capsys, monkeypatch
     assert _run(capsys, "bench", "secure", "--pings", "40", "--rate-hz", "50")[0] == 0
     assert secure.main(["--rounds", "2"]) == 0  # `python -m formation.tools.bench.secure` is the same command
     assert calls == [{"n": 40, "rate_hz": 50.0}, {"rounds": 2}]  # what is not given: bench_secure's defaults
+
+
+def test_every_error_type_is_a_formation_error_with_its_exit_code():
+    """run_command maps failures to exit codes in one place: each type below is a FormationError."""
+    from formation.config import ScenarioError
+    from formation.errors import BadInput, RunFailed
+    from formation.outdir import OutDirError
+    from formation.plant.ros2.session import SessionError
+    from formation.rundir import RunDirError
+    from formation.tools.cli.commands.ros2 import OptionError
+    from formation.tools.docs.tables import DocsTableError
+    from formation.tools.viewer import ViewerError
+
+    for bad in (ScenarioError, OutDirError, RunDirError, OptionError, DocsTableError):
+        assert issubclass(bad, BadInput) and bad.exit_code == 2, bad
+    for failed in (ViewerError, SessionError):
+        assert issubclass(failed, RunFailed) and failed.exit_code == 1, failed
+
+
+def test_a_failure_of_a_sub_command_names_it(capsys):
+    rc, _, err = _run(capsys, "bridge", "ros2", "--robots", "3", "--ros-domain", "999")
+    assert (rc, err) == (2, "formation bridge ros2: --ros-domain 999: expected 0..232\n")
+    rc, _, err = _run(capsys, "snapshot", "x.rrd", "--png", "x.png", "--size", "big")
+    assert (rc, err) == (2, "formation snapshot: --size 'big': expected WIDTHxHEIGHT, e.g. 1600x900\n")

@@ -127,8 +127,10 @@ def test_live_server_serves_on_loopback_and_leaves_nothing_behind():
 
 
 def test_every_viewer_failure_is_a_viewer_error():
-    """The CLI catches ViewerError alone and prints one line: snapshot's and verify's failures are ViewerErrors."""
+    """A ViewerError is a RunFailed (one line, exit 1); snapshot's and verify's failures are ViewerErrors."""
+    from formation.errors import RunFailed
     from formation.tools.viewer import ViewerError, snapshot, verify
 
     assert issubclass(snapshot.SnapshotError, ViewerError) and issubclass(verify.VerifyError, ViewerError)
     assert issubclass(processes.RecordingNotFoundError, ViewerError)
+    assert issubclass(ViewerError, RunFailed) and ViewerError.exit_code == 1

@@ -1,45 +1,38 @@
-"""``formation compare | export | plot``: looking at finished runs (never writes into a run directory)."""
+"""``formation compare | export | plot``: looking at finished runs (never writes into a run directory).
+
+A run directory that cannot be read (RunDirError) or an output directory that cannot be used
+(OutDirError) is a BadInput: ``run_command`` reports it in one line, exit 2.
+"""
 
 from __future__ import annotations
 
 import argparse
-import sys
 from collections.abc import Callable
 from pathlib import Path
 
-
-def _fail(command: str, exc: Exception) -> int:
-    print(f"formation {command}: {exc}", file=sys.stderr)
-    return 2
-
-
-def _errors() -> tuple[type[Exception], ...]:
-    from formation.rundir import RunDirError
-    from formation.tools.analysis.outdir import OutDirError
-    from formation.tools.viewer import ViewerError
-
-    return RunDirError, OutDirError, ViewerError
+from formation.errors import BadInput
 
 
 def _cmd_compare(args: argparse.Namespace) -> int:
+    from formation.outdir import prepare_out
     from formation.rundir import RunDirError, load_run
     from formation.tools.analysis.compare import compare
-    from formation.tools.analysis.outdir import prepare_out
+    from formation.tools.viewer import ViewerError
 
+    if (args.a or args.b) and args.runs:
+        raise RunDirError("give either runs (RUN_A RUN_B ...) or groups (--a DIR... --b DIR...), not both")
+    if bool(args.a) != bool(args.b):
+        raise RunDirError("groups need both --a DIR... and --b DIR...")
+    if not args.a and len(args.runs) < 2:
+        raise RunDirError("give at least two runs (or --a DIR... --b DIR...)")
+    runs = [load_run(p) for p in args.runs]
+    group_a = [load_run(p) for p in args.a or ()]
+    group_b = [load_run(p) for p in args.b or ()]
+    out = prepare_out(args.out, args.overwrite, reads_runs="formation compare")
     try:
-        if (args.a or args.b) and args.runs:
-            raise RunDirError("give either runs (RUN_A RUN_B ...) or groups (--a DIR... --b DIR...), not both")
-        if bool(args.a) != bool(args.b):
-            raise RunDirError("groups need both --a DIR... and --b DIR...")
-        if not args.a and len(args.runs) < 2:
-            raise RunDirError("give at least two runs (or --a DIR... --b DIR...)")
-        runs = [load_run(p) for p in args.runs]
-        group_a = [load_run(p) for p in args.a or ()]
-        group_b = [load_run(p) for p in args.b or ()]
-        out = prepare_out(args.out, args.overwrite, "formation compare")
         text, paths = compare(runs, out, group_a, group_b, convention=args.convention, rrd=not args.no_rrd)
-    except _errors() as exc:
-        return _fail("compare", exc)
+    except ViewerError as exc:  # compare.rrd without the rerun executable: exit 2 here, as it always was
+        raise BadInput(str(exc)) from None
     print(text)
     for p in paths:
         print(f"wrote {p}")
@@ -47,36 +40,29 @@ def _cmd_compare(args: argparse.Namespace) -> int:
 
 
 def _cmd_export(args: argparse.Namespace) -> int:
+    from formation.outdir import prepare_out
     from formation.rundir import load_run
     from formation.tools.analysis.export import export
-    from formation.tools.analysis.outdir import prepare_out
 
-    try:
-        run = load_run(args.run)
-        out = args.out if args.out is not None else run.path.parent / f"{run.path.name}-export"
-        paths = export(run, prepare_out(out, args.overwrite, "formation export"), args.format)
-    except _errors() as exc:
-        return _fail("export", exc)
+    run = load_run(args.run)
+    out = args.out if args.out is not None else run.path.parent / f"{run.path.name}-export"
+    paths = export(run, prepare_out(out, args.overwrite, reads_runs="formation export"), args.format)
     for p in paths:
         print(f"wrote {p}")
     return 0
 
 
 def _cmd_plot(args: argparse.Namespace) -> int:
+    from formation.outdir import prepare_out
     from formation.rundir import load_run
-    from formation.tools.analysis.outdir import prepare_out
 
     try:
         from formation.tools.analysis.plot import plot_run
     except ImportError:
-        print("formation plot: needs matplotlib: pip install 'formation-hil[plots]'", file=sys.stderr)
-        return 2
-    try:
-        run = load_run(args.run)
-        out = args.out if args.out is not None else run.path.parent / f"{run.path.name}-plots"
-        paths = plot_run(run, prepare_out(out, args.overwrite, "formation plot"))
-    except _errors() as exc:
-        return _fail("plot", exc)
+        raise BadInput("needs matplotlib: pip install 'formation-hil[plots]'") from None
+    run = load_run(args.run)
+    out = args.out if args.out is not None else run.path.parent / f"{run.path.name}-plots"
+    paths = plot_run(run, prepare_out(out, args.overwrite, reads_runs="formation plot"))
     for p in paths:
         print(f"wrote {p}")
     return 0

@@ -7,6 +7,8 @@ import sys
 from collections.abc import Callable
 from pathlib import Path
 
+from formation.errors import BadInput
+
 
 def _default_docs() -> Path:
     here = Path("docs")
@@ -17,20 +19,15 @@ def _default_docs() -> Path:
 
 def _cmd_docs_tables(args: argparse.Namespace) -> int:
     from formation.tools.docs import generators  # noqa: F401  (registers the generators)
-    from formation.tools.docs.tables import REGISTRY, DocsTableError, doc_files, find_blocks, process
+    from formation.tools.docs.tables import REGISTRY, doc_files, find_blocks, process
 
     docs = args.docs if args.docs is not None else _default_docs()
     files = doc_files(docs)
     if not files:
-        print(f"formation docs-tables: {docs}: no Markdown files", file=sys.stderr)
-        return 2
+        raise BadInput(f"{docs}: no Markdown files")
     unknown = [n for n in args.only or () if n not in REGISTRY]
     if unknown:
-        print(
-            f"formation docs-tables: unknown table {unknown[0]!r} (known: {', '.join(sorted(REGISTRY))})",
-            file=sys.stderr,
-        )
-        return 2
+        raise BadInput(f"unknown table {unknown[0]!r} (known: {', '.join(sorted(REGISTRY))})")
     if args.list:
         placed: dict[str, list[str]] = {}
         for f in files:
@@ -46,11 +43,7 @@ def _cmd_docs_tables(args: argparse.Namespace) -> int:
         print(f"{o.path}:{o.line}: table {o.name}: {state}", flush=True)
 
     only = set(args.only) if args.only else None
-    try:
-        outcomes = process(files, only, check=args.check, include_slow=not args.cheap, report=say)
-    except DocsTableError as exc:
-        print(f"formation docs-tables: {exc}", file=sys.stderr)
-        return 2
+    outcomes = process(files, only, check=args.check, include_slow=not args.cheap, report=say)  # DocsTableError: exit 2
     differing = [o for o in outcomes if o.changed]
     if args.check and differing:
         for o in differing:

@@ -12,12 +12,13 @@ from collections.abc import Callable
 from pathlib import Path
 from typing import Any
 
-PROG = "formation ros2-fake-robot"
+from formation.errors import BadInput
+
 BRIDGE_PROG = "formation bridge ros2"
 
 
-class OptionError(ValueError):
-    """A bad command-line value; the message names the option and the value."""
+class OptionError(BadInput):
+    """A bad command-line value; the message names the option and the value (exit code 2)."""
 
 
 def parse_robots(text: str) -> tuple[int, ...]:
@@ -107,28 +108,14 @@ def build_options(args: argparse.Namespace):
     )
 
 
-def _run(prog: str, build: Callable[[], Any], run: Callable[[Any], int], bad_input: tuple[type[Exception], ...]) -> int:
-    """Build the options (a bad value or a missing ros2 extra: one line, exit 2), then run them (a
-    ROS-side session that fails: exit 1; any other failure of ours: its exit code)."""
+def _run(build: Callable[[], Any], run: Callable[[Any], int]) -> int:
+    """Build the options, then run them. Failures are the CLI's to report (``run_command``): a bad
+    value (OptionError) or a missing ros2 extra exit 2, a ROS-side session that fails (SessionError) 1."""
     try:
         opts = build()
-    except bad_input as exc:
-        print(f"{prog}: {exc}", file=sys.stderr)
-        return 2
     except ImportError as exc:
-        print(f"{prog}: {exc} (install the ros2 extra: pip install 'formation-hil[ros2]')", file=sys.stderr)
-        return 2
-    from formation.errors import FormationError
-    from formation.plant.ros2.session import SessionError
-
-    try:
-        return run(opts)
-    except SessionError as exc:
-        print(f"{prog}: {exc}", file=sys.stderr)
-        return 1
-    except FormationError as exc:  # a bad scenario or robot id, a start that never came
-        print(f"{prog}: {exc}", file=sys.stderr)
-        return exc.exit_code
+        raise BadInput(f"{exc} (install the ros2 extra: pip install 'formation-hil[ros2]')") from None
+    return run(opts)
 
 
 def _cmd_fake_robot(args: argparse.Namespace) -> int:
@@ -137,7 +124,7 @@ def _cmd_fake_robot(args: argparse.Namespace) -> int:
 
         return run(opts)
 
-    return _run(PROG, lambda: build_options(args), run, (OptionError,))
+    return _run(lambda: build_options(args), run)
 
 
 def build_bridge_options(args: argparse.Namespace):
@@ -175,14 +162,12 @@ def build_bridge_options(args: argparse.Namespace):
 
 
 def _cmd_bridge(args: argparse.Namespace) -> int:
-    from formation.errors import BadInput
-
     def run(opts: Any) -> int:
         from formation.plant.ros2.bridge import main
 
         return main(opts)
 
-    return _run(BRIDGE_PROG, lambda: build_bridge_options(args), run, (OptionError, BadInput))
+    return _run(lambda: build_bridge_options(args), run)
 
 
 def _add_ros_options(p: argparse.ArgumentParser) -> None:
@@ -216,6 +201,7 @@ def register_bridge(sub) -> dict[str, Callable[[argparse.Namespace], int]]:
         "commands, silent odometry, ctl/stop, the end of the run, the launcher's loss and SIGINT. "
         "See docs/robots.md and docs/ros2.md.",
     )
+    b.set_defaults(_prog=BRIDGE_PROG)  # failures are reported as "formation bridge ros2: ..."
     b.add_argument("--robots", required=True, metavar="IDS", help="comma-separated robot ids, e.g. 3,4")
     cli_options.add_process_options(b)
     g = b.add_argument_group("the ROS 2 side")
@@ -280,10 +266,11 @@ def register(sub) -> dict[str, Callable[[argparse.Namespace], int]]:
 
 def main(argv: list[str] | None = None) -> int:
     """Run these commands without the rest of the CLI: ``python -m formation.tools.cli.commands.ros2 ...``."""
+    from formation.tools.cli.main import run_command
+
     parser = argparse.ArgumentParser(prog="formation")
-    handlers = register(parser.add_subparsers(dest="command", required=True, metavar="COMMAND"))
-    args = parser.parse_args(argv)
-    return handlers[args.command](args)
+    parser.set_defaults(_commands=register(parser.add_subparsers(dest="command", required=True, metavar="COMMAND")))
+    return run_command(parser.parse_args(argv))
 
 
 if __name__ == "__main__":

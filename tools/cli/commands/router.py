@@ -27,19 +27,16 @@ def register(sub: argparse._SubParsersAction) -> dict[str, Callable[[argparse.Na
 
 
 def _cmd_router(args: argparse.Namespace) -> int:
-    import sys
-
     import zenoh
 
+    from formation.errors import BadInput
     from formation.net.router import serve
 
     if args.zenoh_config is not None and not args.zenoh_config.is_file():
-        print(f"formation router: --zenoh-config {args.zenoh_config}: no such file", file=sys.stderr)
-        return 2
+        raise BadInput(f"--zenoh-config {args.zenoh_config}: no such file")
     try:
         serve(args.listen or (), args.zenoh_config)
     except zenoh.ZError as exc:
         where = ", ".join(args.listen or ["tcp/127.0.0.1:7447"])
-        print(f"formation router: cannot listen on {where}: {str(exc).splitlines()[0]}", file=sys.stderr)
-        return 2
+        raise BadInput(f"cannot listen on {where}: {str(exc).splitlines()[0]}") from None
     return 0
