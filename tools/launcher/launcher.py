@@ -19,7 +19,6 @@ import os
 import shutil
 import signal
 import subprocess
-import sys
 import threading
 import time
 import uuid
@@ -36,10 +35,11 @@ from formation.net.shell import role_file
 from formation.options import RecordingOptions, check_restart
 from formation.scenario import Scenario
 
+from .argv import child_argv
 from .barrier import READY_TIMEOUT_S, START_DELAY_S, RoleWatch, start_run
-from .bridged import FAKE_ROBOTS_ROLE, bridge_argv, check_bridge_cmd, fake_robots_argv, forgotten_bridge_hint
+from .bridged import FAKE_ROBOTS_ROLE, check_bridge_cmd, forgotten_bridge_hint
 from .events import watch_events
-from .grouping import agent_groups, group_role, hosted_roles, launcher_config, zenoh_child_config
+from .grouping import agent_groups, group_role, hosted_roles, launcher_config
 from .merge import merge_results
 from .preflight import check_pacing
 from .safety import (
@@ -166,47 +166,8 @@ class Launcher:
 
     # ------------------------------------------------------------ children
     def _argv(self, role: str) -> list[str]:
-        if role == FAKE_ROBOTS_ROLE:
-            return fake_robots_argv(self)
-        sub, *rest = role.split("/")
-        argv = [
-            sys.executable,
-            "-m",
-            "formation.tools.cli.main",
-            sub,
-            "--scenario",
-            str(self.out / "scenario.toml"),
-            "--namespace",
-            self.namespace,
-            "--clock",
-            self.clock,
-            *(
-                self.secure.child_args(self.port, role)
-                if self.secure
-                else zenoh_child_config(self.topology, self.out, self.port)
-            ),
-            "--out",
-            str(self.out),
-            "--parent-pipe",  # a launcher that dies closes the pipe: its children stop
-        ]
-        if sub == "agent":
-            argv += ["--robot", rest[0]]
-        if sub == "agents":  # several agents in one process
-            argv[3] = "agent"
-            argv += ["--robots", rest[0].replace("-", ",")]
-        if sub == "plant" and self.bridge_cmd and role in self.bridge_roles():
-            argv[3:4] = ["bridge", self.bridge_cmd]
-            argv += bridge_argv(self, rest[0])
-        elif sub == "plant":
-            argv += ["--ground-truth", str(self.out / "ground_truth.npz")]
-            if rest:
-                argv += ["--robots", rest[0].replace("-", ",")]
-        if sub == "monitor":
-            argv += self.recording.argv()
-        if self.lockstep_timeout_s is not None:
-            argv += ["--lockstep-timeout", repr(float(self.lockstep_timeout_s))]
-        kind = "agent" if sub == "agents" else sub
-        return argv + self.extra_args.get(role, []) + self.extra_args.get(kind, [])
+        """The child's command line (argv.py)."""
+        return child_argv(self, role)
 
     def roles(self) -> list[str]:
         """Roles spawned here (the external bridge role is in :meth:`external_roles`)."""

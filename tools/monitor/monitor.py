@@ -31,6 +31,8 @@ from formation.schedule import Schedule
 from formation.spool import HEAP_TRIMMER, remove_spool, spool_dir
 from formation.stats import percentile
 
+from .live import close_recorder, open_recorder
+
 log = logging.getLogger("formation.monitor")
 
 FIGURES_KEPT = 10_000  # latency samples kept per figure (the newest: 100 s of shares at 100 Hz), for percentiles
@@ -411,43 +413,11 @@ class Monitor:
         return record.save(out)
 
 
-def _recorder(options: MonitorOptions, shell: ProcessShell) -> Any:
-    rec_opts = options.recording
-    if not rec_opts.enabled:
-        return None
-    path = options.recording_path
-    if path is None and rec_opts.serve_port is None and rec_opts.connect_url is None:
-        return None
-    from formation.tools.recording import TeamRecorder
-
-    connect = rec_opts.connect_url
-    server = None
-    if rec_opts.serve_port is not None:
-        from formation.tools.viewer import LiveServer
-
-        server = LiveServer(rec_opts.serve_port, rec_opts.serve_port + 1)
-        connect = server.grpc_url
-        log.info(
-            "live view: open %s (a native viewer: rerun %s); it ends with the run, the recording stays in the file",
-            server.web_url,
-            server.grpc_url,
-        )
-    rec = TeamRecorder(
-        shell.scenario,
-        path=path,
-        connect_url=connect,
-        recording_id=options.process.namespace,
-        wall_time=shell.clock == "wall",
-    )
-    rec.live_server = server  # stopped by main() after the recorder is closed
-    return rec
-
-
 def main(options: MonitorOptions) -> int:
     """Run the monitor until the run is over; write its results (every exit path, signals included)."""
     setup_logging(options.role)
     with ProcessShell(options.role, options.process) as shell:
-        recorder = _recorder(options, shell)
+        recorder = open_recorder(options, shell)
         monitor = Monitor(shell, recorder)
         shell.bus.watch_alive(monitor.on_alive)
         try:
@@ -460,7 +430,4 @@ def main(options: MonitorOptions) -> int:
                     idx = m["indices"]["paper"]
                     log.info("monitor: %d samples, RMSE %.4f, final E %.4f m", m["samples"], idx["RMSE"], m["final_E"])
             finally:
-                if recorder is not None:
-                    recorder.close()
-                    if recorder.live_server is not None:
-                        recorder.live_server.stop()
+                close_recorder(recorder)
