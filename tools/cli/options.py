@@ -29,13 +29,14 @@ from formation.options import (
 def add_scenario_options(p: argparse.ArgumentParser, default: str = "paper-100hz") -> None:
     """--scenario, --controller, --duration, --seed and the fault options: every command that runs a team."""
     from formation.controllers import law_names
+    from formation.scenario import BUILTIN
     from formation.tools.cli.parser import law_argument
 
     p.add_argument(
         "--scenario",
         default=default,
         metavar="NAME|FILE",
-        help=f"built-in scenario name (paper, paper-100hz) or a TOML file (default: {default})",
+        help=f"built-in scenario name ({', '.join(BUILTIN)}) or a TOML file (default: {default})",
     )
     p.add_argument(
         "--controller",
@@ -104,9 +105,9 @@ def add_clock_option(p: argparse.ArgumentParser, default: str = "wall", helptext
     )
 
 
-def add_process_options(p: argparse.ArgumentParser) -> None:
-    """What every process command (plant, agent, leader, monitor) takes."""
-    add_scenario_options(p)
+def add_process_options(p: argparse.ArgumentParser, scenario: str = "paper-100hz") -> None:
+    """What every process command (plant, agent, leader, monitor, the ROS 2 bridge) takes."""
+    add_scenario_options(p, scenario)
     p.add_argument("--namespace", default="default", help="run namespace: keys live under formation/<namespace>/")
     add_clock_option(p)
     add_zenoh_options(p)

@@ -203,7 +203,7 @@ def register_bridge(sub) -> dict[str, Callable[[argparse.Namespace], int]]:
     )
     b.set_defaults(_prog=BRIDGE_PROG)  # failures are reported as "formation bridge ros2: ..."
     b.add_argument("--robots", required=True, metavar="IDS", help="comma-separated robot ids, e.g. 3,4")
-    cli_options.add_process_options(b)
+    cli_options.add_process_options(b, "turtlebot3")  # velocity commands: what a ROS 2 base takes
     g = b.add_argument_group("the ROS 2 side")
     _add_ros_options(g)
     g.add_argument("--pose-source", choices=["odom", "mocap"], default="odom",
