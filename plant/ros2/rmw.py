@@ -19,7 +19,8 @@ Files of ros2/rmw_zenoh followed (``rmw_zenoh_cpp/src/detail/``):
 - ``type_support_common.cpp``: ``_create_type_name`` (``pkg::msg::dds_::Type_``);
 - ``docs/design.md``: the examples (``std_msgs/msg/String``'s hash, the ``listener``/``talker`` tokens).
 
-Type hashes (RIHS01, REP 2011) are computed with ``rosbags`` from its Jazzy message definitions.
+Type hashes (RIHS01, REP 2011): the four messages of the bridge are pinned (``PINNED_TYPE_HASHES``), any
+other is computed with ``rosbags`` from its Jazzy message definitions.
 """
 
 from __future__ import annotations
@@ -110,9 +111,27 @@ def dds_type_name(ros_type: str) -> str:
     return f"{pkg}::{kind}::dds_::{name}_"
 
 
-@cache
+#: RIHS01 hashes of the messages the bridge and the fake robot exchange, pinned so that the bridge needs no
+#: message library at run time (the values ``ros2 topic info -v`` prints on Jazzy; the tests check that
+#: rosbags' Jazzy definitions give the same).
+PINNED_TYPE_HASHES = {
+    "geometry_msgs/msg/Twist": "RIHS01_9c45bf16fe0983d80e3cfe750d6835843d265a9a6c46bd2e609fcddde6fb8d2a",
+    "geometry_msgs/msg/TwistStamped": "RIHS01_5f0fcd4f81d5d06ad9b4c4c63e3ea51b82d6ae4d0558f1d475229b1121db6f64",
+    "nav_msgs/msg/Odometry": "RIHS01_3cc97dc7fb7502f8714462c526d369e35b603cfc34d946e3f2eda2766dfec6e0",
+    "geometry_msgs/msg/PoseStamped": "RIHS01_10f3786d7d40fd2b54367835614bff85d4ad3b5dab62bf8bca0cc232d73b4cd8",
+}
+
+
 def type_hash(ros_type: str) -> str:
-    """The RIHS01 type hash (``"RIHS01_<64 hex>"``) of a message type, from rosbags' Jazzy definitions."""
+    """The RIHS01 type hash (``"RIHS01_<64 hex>"``) of a message type: pinned for the bridge's four, else
+    computed by rosbags from its Jazzy definitions."""
+    pinned = PINNED_TYPE_HASHES.get(ros_type)
+    return pinned if pinned is not None else computed_type_hash(ros_type)
+
+
+@cache
+def computed_type_hash(ros_type: str) -> str:
+    """The RIHS01 type hash computed by rosbags from its ROS 2 Jazzy message definitions."""
     try:
         from rosbags.typesys import Stores, get_typestore
     except ImportError as exc:  # pragma: no cover - depends on the installation

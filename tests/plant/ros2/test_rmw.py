@@ -4,6 +4,8 @@ outputs) and against rmw_zenoh's own hash code and Zenoh's own serializer."""
 from __future__ import annotations
 
 import struct
+import subprocess
+import sys
 
 import pytest
 import zenoh
@@ -43,6 +45,24 @@ GOLDEN_GIDS = {
 @pytest.mark.parametrize("ros_type", sorted(KNOWN_HASHES))
 def test_type_hashes_match_published_values(ros_type):
     assert rmw.type_hash(ros_type) == KNOWN_HASHES[ros_type]
+
+
+@pytest.mark.parametrize("ros_type", sorted(KNOWN_HASHES))
+def test_rosbags_definitions_give_the_published_hashes(ros_type):
+    assert rmw.computed_type_hash(ros_type) == KNOWN_HASHES[ros_type]
+
+
+def test_the_bridge_pins_its_hashes_and_needs_no_rosbags():
+    assert set(rmw.PINNED_TYPE_HASHES) == set(KNOWN_HASHES) - {"std_msgs/msg/String"}
+    assert all(KNOWN_HASHES[t] == h for t, h in rmw.PINNED_TYPE_HASHES.items())
+    # The bridge's modules imported and its keys built with rosbags unimportable.
+    code = (
+        "import sys; sys.modules['rosbags'] = None\n"
+        "from formation.plant.ros2 import bridge, bridge_ros_side, rmw\n"
+        "for t in rmw.PINNED_TYPE_HASHES: rmw.topic_key(0, '/robot3/x', t)\n"
+        "assert not [m for m in sys.modules if m.startswith('rosbags.')]\n"
+    )
+    subprocess.run([sys.executable, "-c", code], check=True, timeout=120)
 
 
 def test_dds_type_names():
