@@ -1,9 +1,10 @@
 """The rmw_zenoh layout of ROS 2 topics on Zenoh: key expressions, type hashes, attachments, liveliness tokens.
 
 Pure functions, no Zenoh session. The layout followed is that of ``rmw_zenoh_cpp`` on the **Jazzy**
-branch, release **0.2.5** (2025-06-18), which is the same on the wire as every release from Jazzy 0.2.4,
-Humble 0.1.2 and Rolling/Kilted 0.6.0 on (the attachment format changed in those releases, PR #601 and
-its backports #605/#606; earlier releases wrote string keys into the attachment and are not supported).
+branch, release **0.2.5** (2025-06-18), the same on the wire as Jazzy 0.2.4 on (the attachment format
+changed in 0.2.4, PR #601 and its backports; earlier releases wrote string keys into the attachment and
+are not supported). Humble is not supported: its rmw_zenoh writes ``TypeHashNotSupported`` instead of the
+RIHS01 hash in keys and tokens. Rolling/Kilted (0.6.0 on) share the attachment format; not checked.
 Files of ros2/rmw_zenoh followed (``rmw_zenoh_cpp/src/detail/``):
 
 - ``liveliness_utils.cpp``: ``TopicInfo::TopicInfo`` (topic key expression, ``strip_slashes``),
@@ -31,7 +32,7 @@ from dataclasses import dataclass
 from functools import cache
 
 #: The rmw_zenoh release whose wire layout this module follows.
-RMW_ZENOH_RELEASE = "rmw_zenoh_cpp 0.2.5 (ROS 2 Jazzy), wire-compatible with Jazzy >= 0.2.4, Kilted/Rolling >= 0.6.0"
+RMW_ZENOH_RELEASE = "rmw_zenoh_cpp 0.2.5 (ROS 2 Jazzy), the layout of Jazzy >= 0.2.4 (not Humble)"
 
 ADMIN_SPACE = "@ros2_lv"
 ENTITY_NODE = "NN"
