@@ -60,7 +60,7 @@ def start_run(options: StartOptions) -> int:
     in ``options.roles`` has declared its liveliness token. Returns the exit code (the roles that
     never came are printed).
     """
-    from .safety import other_launcher, refusal, start_v2_fields
+    from .safety import other_launcher, refusal, start_fields, stop_fields
 
     roles = list(options.roles)
     scenario = options.scenario.load() if options.scenario is not None else None
@@ -75,12 +75,9 @@ def start_run(options: StartOptions) -> int:
             return RunFailed.exit_code
         bus.declare_alive()  # before start, which lists it: the processes stop when it vanishes
         t0 = time.time() + (START_DELAY_S if options.clock == "wall" else 0.0)
-        fields = {"t0_wall_s": t0, "clock": options.clock, "roles": [*roles, "launcher"]}
-        if scenario is not None:
-            fields.update(start_v2_fields(scenario))
-            version = wire.SENT_VERSION
-        else:  # without the scenario's duration and rates, only a version 1 start is complete
-            version = 1
+        fields = start_fields(t0, options.clock, roles, scenario)
+        # without the scenario's duration and rates, only a version 1 start is complete
+        version = wire.SENT_VERSION if scenario is not None else 1
         bus.session.put(bus.keys.start, wire.encode("start", "launcher", 1, fields, version=version))
         print(f"[start] started {len(roles)} processes in namespace {options.namespace} ({options.clock} clock)")
         reason = "interrupted"  # unless every process ends by itself (Ctrl-C: KeyboardInterrupt)
@@ -88,7 +85,7 @@ def start_run(options: StartOptions) -> int:
             watch.wait_gone(set(roles))
             reason = "end"
         finally:
-            send_stop("stop", {"reason": reason})
+            send_stop("stop", stop_fields(reason))
             time.sleep(0.3)  # let the message leave before the session closes
         print("[start] every process has ended")
         return EXIT_OK

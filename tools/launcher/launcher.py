@@ -52,7 +52,8 @@ from .safety import (
     other_launcher,
     refusal,
     repair_recording,
-    start_v2_fields,
+    start_fields,
+    stop_fields,
     summary_line,
 )
 from .supervisor import Supervisor, popen_child
@@ -365,27 +366,20 @@ class Launcher:
             # declared before start (start lists it): every process stops when it vanishes
             bus.declare_alive()
             t0 = time.time() + (START_DELAY_S if self.clock == "wall" else 0.0)
-            send_start(
-                "start",
-                {
-                    "t0_wall_s": t0,
-                    "clock": self.clock,
-                    "roles": [r for c in self.children for r in c.roles] + self.external_roles() + ["launcher"],
-                    **start_v2_fields(self.scenario),
-                },
-            )
+            roles = [r for c in self.children for r in c.roles] + self.external_roles()
+            send_start("start", start_fields(t0, self.clock, roles, self.scenario))
             self.say("started")
             if self.clock == "wall":
                 self.supervisor = Supervisor(self, t0, bus.publisher(bus.keys.diag("launcher"), realtime=False))
             self._watch(t0)
         if self.interrupted:
             self.say("interrupted: stopping every process")
-            send_stop("stop", {"reason": "interrupted"})
+            send_stop("stop", stop_fields("interrupted"))
         elif self.failure:
             self.say(f"FAILED: {self.failure}")
-            send_stop("stop", {"reason": self.failure.splitlines()[0]})
+            send_stop("stop", stop_fields(self.failure))
         else:
-            send_stop("stop", {"reason": "end"})
+            send_stop("stop", stop_fields("end"))
 
     def _watch(self, t0: float) -> None:
         s = self.scenario

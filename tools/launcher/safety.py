@@ -75,6 +75,20 @@ def start_v2_fields(scenario: Scenario) -> dict[str, Any]:
     }
 
 
+def start_fields(t0_wall_s: float, clock: str, roles: list[str], scenario: Scenario | None) -> dict[str, Any]:
+    """The ``start`` the launcher (and ``formation start``) sends: ``roles`` plus ``launcher`` itself, and
+    with the scenario the version 2 fields (without it only a version 1 start is complete)."""
+    fields: dict[str, Any] = {"t0_wall_s": t0_wall_s, "clock": clock, "roles": [*roles, "launcher"]}
+    if scenario is not None:
+        fields.update(start_v2_fields(scenario))
+    return fields
+
+
+def stop_fields(reason: str) -> dict[str, Any]:
+    """The ``stop`` the launcher sends: ``end``, ``interrupted`` or a failure's first line."""
+    return {"reason": reason.splitlines()[0] if reason else reason}
+
+
 def read_diag(out: Path, name: str) -> dict[str, Any]:
     f = Path(out) / "diag" / f"{name}.json"
     try:

@@ -2,9 +2,10 @@
 
 A bridge-side conformance check is built from the page's tables alone (field names, types, vector
 lengths, units, ranges, required flags), then run on every message the emulator and the controllers
-produce in an in-process run (encoded exactly as the processes encode them). The page's tables must
-also be the ones :mod:`formation.net.wire_schema` generates, and its torque model, wheel order and
-initial-pose statements are checked numerically against the emulator's physics.
+produce in an in-process run (encoded exactly as the processes encode them; torque-commanded,
+velocity-commanded and mixed teams) and on the ``start`` and ``stop`` messages the launcher builds.
+The page's tables must also be the ones :mod:`formation.net.wire_schema` generates, and its torque
+model, wheel order and initial-pose statements are checked numerically against the emulator's physics.
 """
 
 from __future__ import annotations
@@ -25,6 +26,7 @@ from formation.robot import RobotParams, torques_for_acceleration
 from formation.scenario import dump_toml, load, parse
 from formation.schedule import Schedule
 from formation.team import FollowerCore, LeaderCore, PlantCore
+from formation.tools.launcher.safety import start_fields, stop_fields
 
 PAGE = Path(__file__).resolve().parents[3] / "docs" / "wire-contract.md"
 MARKER = re.compile(r"^<!-- table: (\w+) -->$")
@@ -227,14 +229,46 @@ def _team_messages(scenario, seconds: float) -> list[tuple[str, bytes]]:
     return out
 
 
-@pytest.mark.parametrize("controller", ["adfoftsmc", "soca", "dsmc"])
-def test_what_the_emulator_and_the_controllers_send_passes_the_pages_check(controller):
+def _launcher_messages(s) -> list[tuple[str, bytes]]:
+    """(key suffix, payload) of the ``start`` and ``stop`` messages the launcher builds for ``s``
+    (``formation run``'s version 2 start, ``formation start``'s version 1 start without a scenario,
+    and every stop reason it sends)."""
+    roles = ["plant", "leader", *(f"agent/{f.id}" for f in s.followers), "plant/3-4", "monitor"]
+    out = [
+        ("ctl/start", wire.encode("start", "launcher", 1, start_fields(1.7e9, "wall", roles, s))),
+        ("ctl/start", wire.encode("start", "launcher", 1, start_fields(1.7e9, "lockstep", roles, None), version=1)),
+    ]
+    for i, reason in enumerate(["end", "interrupted", "robot 3 diverged at t = 2.1 s\nits last command ..."]):
+        out.append(("ctl/stop", wire.encode("stop", "launcher", i + 1, stop_fields(reason))))
+    return out
+
+
+def _team(name: str, controller: str, torque_robots: tuple[int, ...] = ()):
+    data = {**tomllib.loads(dump_toml(load(name))), "controller": controller}
+    for f in data.get("followers", []):
+        if f["id"] in torque_robots:
+            f["command"] = "torque"
+    return parse(data, name)
+
+
+@pytest.mark.parametrize(
+    "team, controller, torque_robots, modes",
+    [
+        ("paper", "adfoftsmc", (), {"torque"}),
+        ("paper", "soca", (), {"torque"}),
+        ("paper", "dsmc", (), {"torque"}),
+        ("turtlebot3", "adfoftsmc", (), {"velocity"}),
+        ("turtlebot3", "soca", (), {"velocity"}),
+        ("turtlebot3", "dsmc", (), {"velocity"}),
+        ("turtlebot3", "adfoftsmc-paper", (3,), {"torque", "velocity"}),
+    ],
+)
+def test_what_the_team_and_the_launcher_send_passes_the_pages_check(team, controller, torque_robots, modes):
     envelope, messages, keys = doc_schema()
     key_types = {k[0].strip("`"): k[1] for k in keys}
-    s = load("paper")
-    s = parse({**tomllib.loads(dump_toml(s)), "controller": controller}, "paper")
-    sent = _team_messages(s, seconds=0.3)
-    seen = set()
+    s = _team(team, controller, torque_robots)
+    sent = _team_messages(s, seconds=0.3) + _launcher_messages(s)
+    seen, seen_modes, start_versions = set(), set(), set()
     for key, payload in sent:
         body = msgpack.unpackb(payload, raw=False)  # a bridge reads the map with any msgpack library
         pattern = re.sub(r"robot/-?\d+/", "robot/<id>/", key).replace("diag/plant", "diag/<role>")
@@ -246,7 +280,31 @@ def test_what_the_emulator_and_the_controllers_send_passes_the_pages_check(contr
             wire_checks.check_stamp(body["type"], body, s.rates.physics_hz, s.rates.control_hz)
         assert wire.decode(payload, body["type"])[1] == wire.decode_reference(payload, body["type"])[1]
         seen.add(body["type"])
-    assert seen == {"sensor", "cmd", "share", "clock", "diag"}
+        if body["type"] == "cmd":
+            seen_modes.add(body["mode"])
+            assert ("v_mps" in body) == (body["mode"] == "velocity"), body
+        if body["type"] == "start":
+            start_versions.add(body["v"])
+    assert seen == {"sensor", "cmd", "share", "clock", "diag", "start", "stop"}
+    assert seen_modes == modes
+    assert start_versions == {1, 2}
+
+
+def test_the_pages_check_sees_a_velocity_command_without_its_set_points():
+    envelope, messages, _ = doc_schema()
+    fields = {"robot": 3, "step": 10, "t_s": 0.01, "tau": [0.0, 0.0], "mode": "velocity"}
+    body = msgpack.unpackb(wire.encode("cmd", "agent/3", 1, {**fields, "v_mps": 0.1, "omega_radps": 0.5}))
+    assert doc_problems(body, envelope, messages) == []
+    del body["omega_radps"]
+    assert doc_problems(body, envelope, messages) == ["missing omega_radps"]
+
+
+def test_the_pages_check_sees_a_version_2_start_without_its_duration():
+    envelope, messages, _ = doc_schema()
+    body = msgpack.unpackb(wire.encode("start", "launcher", 1, start_fields(1.7e9, "wall", ["plant"], load("paper"))))
+    assert doc_problems(body, envelope, messages) == []
+    del body["duration_s"]
+    assert doc_problems(body, envelope, messages) == ["missing duration_s"]
 
 
 def test_the_pages_check_catches_what_the_decoder_rejects():
