@@ -15,14 +15,20 @@ from formation.errors import BadInput
 from formation.net.ports import LOOPBACK
 
 if TYPE_CHECKING:
+    from formation.scenario import Scenario
+
     from .launcher import Launcher
 
 FAKE_ROBOTS_ROLE = "ros2-fake-robot"
 BRIDGE_CMDS = ("ros2",)
 
 
-def check_bridge_cmd(cmd: str | None, fake_robots: bool, bridged: tuple[int, ...]) -> tuple[str | None, bool]:
-    """``(bridge command, fake robots)`` once checked; a BadInput naming the option otherwise."""
+def check_bridge_cmd(
+    cmd: str | None, fake_robots: bool, bridged: tuple[int, ...], scenario: Scenario | None = None
+) -> tuple[str | None, bool]:
+    """``(bridge command, fake robots)`` once checked; a BadInput naming the option otherwise. With the
+    ``scenario``: a ROS 2 bridge's robots must be velocity-commanded (a base takes ``cmd_vel``, the
+    bridge refuses torques), or the run is refused before anything starts."""
     if cmd is None:
         if fake_robots:
             raise BadInput("--fake-robots needs --bridge-cmd ros2 (the fake robots speak ROS 2 to the bridge)")
@@ -31,6 +37,13 @@ def check_bridge_cmd(cmd: str | None, fake_robots: bool, bridged: tuple[int, ...
         raise BadInput(f"--bridge-cmd {cmd!r}: expected one of {', '.join(BRIDGE_CMDS)}")
     if not bridged:
         raise BadInput(f"--bridge-cmd {cmd}: give the robots it drives with --bridge IDS, e.g. --bridge 3,4")
+    torque = [r for r in bridged if scenario is not None and scenario.command(r) != "velocity"]
+    if torque:
+        which = f"robot {torque[0]} is" if len(torque) == 1 else f"robots {', '.join(map(str, torque))} are"
+        raise BadInput(
+            f"--bridge-cmd {cmd}: {which} torque-commanded in {scenario.source}, and a ROS 2 base takes velocities "
+            '(cmd_vel): set [agent] command = "velocity" (or command = "velocity" in the robot\'s own table)'
+        )
     return cmd, fake_robots
 
 

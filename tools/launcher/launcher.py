@@ -144,7 +144,7 @@ class Launcher:
             raise BadInput("--bridge needs --clock wall: in lockstep the one plant owns the clock")
         # --bridge-cmd ros2: the launcher spawns the bridge (formation bridge ros2) and, with
         # --fake-robots, ROS-free fake TurtleBot3s for it on their own loopback port
-        self.bridge_cmd, self.fake_robots = check_bridge_cmd(bridge_cmd, fake_robots, self.bridged)
+        self.bridge_cmd, self.fake_robots = check_bridge_cmd(bridge_cmd, fake_robots, self.bridged, scenario)
         self.ros_port = free_port() if fake_robots else None
         self.port = listen_port or free_port()
         self.groups = agent_groups([f.id for f in scenario.followers], agents_per_process)
