@@ -1,11 +1,12 @@
 """The ROS 2 bridge live on 127.0.0.1: a team with robots 3 and 4 behind it and the fake TurtleBot3s
-converges; a stop or the launcher's loss brakes the robots; malformed odometry is counted and dropped;
+converges; a stop, the launcher's loss or SIGINT to the bridge brakes the robots; malformed odometry is counted and dropped;
 a robot whose odometry stops is braked and reported. Every process is ended by pid."""
 
 from __future__ import annotations
 
 import json
 import math
+import signal
 import subprocess
 import sys
 import threading
@@ -146,7 +147,7 @@ def test_the_team_converges_with_robots_3_and_4_behind_the_bridge_and_the_fake_t
         assert not reaper.survivors()
 
 
-@pytest.mark.parametrize("how", ["ctl/stop", "launcher lost"])
+@pytest.mark.parametrize("how", ["ctl/stop", "launcher lost", "SIGINT"])
 def test_stopping_the_team_brakes_the_fake_robots_within_their_timeout(tmp_path, how):
     s, path = turtlebot3(tmp_path)
     ns = fresh_namespace("ros2stop")
@@ -163,10 +164,13 @@ def test_stopping_the_team_brakes_the_fake_robots_within_their_timeout(tmp_path,
         t_stop = time.monotonic()
         if how == "ctl/stop":
             team.stop()
+        elif how == "SIGINT":  # Ctrl-C in the bridge's terminal: the team goes on, the bridge brakes and ends
+            bridge.send_signal(signal.SIGINT)
         else:  # the launcher's token vanishes: the team is gone (the agents' commands go on here)
             team.launcher.close()
         assert bridge.wait(10) == 0
         out = bridge.stdout.read()
+        assert "Traceback" not in out, out
         # at rest within the fake robot's cmd_vel timeout (0.5 s) plus its braking time; its diag file is
         # rewritten once a second, so poll it for up to that much longer (a loaded machine adds more)
         deadline = t_stop + 0.5 + 0.3 + 3.0
@@ -177,7 +181,7 @@ def test_stopping_the_team_brakes_the_fake_robots_within_their_timeout(tmp_path,
             time.sleep(0.2)
         assert d["velocity"] == [0.0, 0.0], (d, out)
         diag = json.loads((tmp_path / "diag" / "plant-3-4.json").read_text())
-        want = "stop from launcher: test stop" if how == "ctl/stop" else "the launcher"
+        want = {"ctl/stop": "stop from launcher: test stop", "SIGINT": "SIGINT"}.get(how, "the launcher")
         assert want in diag["brake_reason"], diag["brake_reason"]
         assert diag["brakes"]["run_over"] > 0
     finally:

@@ -1,11 +1,13 @@
 """The built-in TurtleBot3 team: every law converges within the robots' limits in velocity mode, the
 paper-literal law converges too but rides its yaw-acceleration limit, and a lockstep run of the
-processes (velocity commands over the wire) equals the in-process simulation."""
+processes (velocity commands over the wire, or a mixed team of torque and velocity robots) equals the
+in-process simulation to the bit."""
 
 from __future__ import annotations
 
 import dataclasses
 import math
+import tomllib
 
 import numpy as np
 import pytest
@@ -57,9 +59,20 @@ def test_a_torque_commanded_turtlebot_is_reported_beyond_its_limits():
     assert hw["peak_demanded_yaw_accel_radps2"] > hw["allowed_yaw_accel_radps2"]
 
 
+def _mixed(torque_robots: tuple[int, ...]):
+    """The turtlebot3 team with ``torque_robots`` sending wheel torques, the others velocities."""
+    data = tomllib.loads(scenario_mod.dump_toml(scenario_mod.load("turtlebot3").with_overrides(duration_s=2.0)))
+    for f in data["followers"]:
+        if f["id"] in torque_robots:
+            f["command"] = "torque"
+    return scenario_mod.parse(data, "turtlebot3-mixed")
+
+
 @pytest.mark.network
-def test_lockstep_velocity_commands_equal_the_simulation(tmp_path):
-    s = scenario_mod.load("turtlebot3").with_overrides(duration_s=2.0)
+@pytest.mark.parametrize("torque_robots", [(), (3, 5)], ids=["velocity", "mixed torque and velocity"])
+def test_lockstep_velocity_commands_equal_the_simulation(tmp_path, torque_robots):
+    s = _mixed(torque_robots)
+    assert {r for r in s.robot_ids if s.command(r) == "torque"} == set(torque_robots)
     reaper = Reaper()
     ns = fresh_namespace("tb3")
     reaper.track_namespace(ns)
@@ -79,7 +92,11 @@ def test_lockstep_velocity_commands_equal_the_simulation(tmp_path):
     for name, value in want["indices"]["paper"].items():
         assert math.isclose(got["indices"]["paper"][name], value, rel_tol=1e-9), name
     with np.load(tmp_path / "ground_truth.npz") as gt:
-        np.testing.assert_allclose(gt["states"], ref.states, rtol=0.0, atol=1e-12)
+        np.testing.assert_array_equal(gt["states"], ref.states)  # to the bit
+    assert got["hardware"]["commands"] == want["hardware"]["commands"]
+    assert {r: c for r, c in got["hardware"]["commands"].items() if c == "torque"} == {
+        str(r): "torque" for r in torque_robots
+    }
     assert got["hardware"]["within_limits"] == want["hardware"]["within_limits"]
     assert got["hardware"]["time_at_limit_s"] == want["hardware"]["time_at_limit_s"]
     agents = [read_json(f) for f in (tmp_path / "diag").glob("agent-*.json")]

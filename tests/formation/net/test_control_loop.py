@@ -1,6 +1,10 @@
-"""The agent's loop without Zenoh: arrivals in, ControlSteps out, in the simulation's order."""
+"""The agent's loop without Zenoh: arrivals in, ControlSteps out, in the simulation's order (lockstep);
+off-grid samples, deadline ticks and skipped ticks on the wall clock (contract v2, "Time stamps")."""
 
 from __future__ import annotations
+
+import math
+import tomllib
 
 import numpy as np
 import pytest
@@ -102,3 +106,110 @@ def test_arrivals_naming_another_robot_or_an_impossible_step_are_counted_not_use
     assert loop.newest_sample_step == 0 and np.array_equal(loop.core.sample.state, samples[0].state)
     d = loop.diagnostics()
     assert d["wrong_sender"] == 1 and d["rejected"] == {}
+
+
+# ---------------------------------------------------------------- wall clock: off-grid samples, deadlines
+
+T0 = 1000.0  # the run's start (epoch s): far from now, so the loop's once-a-second diagnostics stay quiet
+WALL_ROBOT = 1  # a turtlebot3 follower: 500 Hz physics, 50 Hz sensing and control (ticks every 10 steps)
+
+
+def _turtlebot3(**rates):
+    data = tomllib.loads(scenario_mod.dump_toml(scenario_mod.load("turtlebot3").with_overrides(duration_s=1.0)))
+    data["rates"].update(rates)
+    return scenario_mod.parse(data, "turtlebot3")
+
+
+def _wall_loop(s):
+    shell = FakeShell(s, f"agent/{WALL_ROBOT}", clock="wall")
+    loop = ControlLoop(shell, FollowerCore(s, WALL_ROBOT))
+    loop.wall_begin(T0)
+    return shell, loop
+
+
+def _odometry(s, step: int, t_s: float, x: float = 0.0):
+    """A robot side's sample measured at ``t_s`` (off the physics grid), ``step = floor(t_s * physics_hz)``."""
+    assert step == math.floor(t_s * s.rates.physics_hz)
+    state = [x, *PlantCore(s).sample(WALL_ROBOT).state.tolist()[1:]]
+    return arrival(Kind.SENSOR, {"robot": WALL_ROBOT, "step": step, "t_s": t_s, "state": state}, sender=WALL_ROBOT)
+
+
+def test_an_off_grid_sample_runs_its_tick_at_once_and_a_tick_without_one_runs_at_its_deadline():
+    s = _turtlebot3()
+    shell, loop = _wall_loop(s)
+    cmd_steps = lambda: [c["step"] for c in shell.bus.of_type("cmd")]  # noqa: E731
+    # odometry measured at 6.1 ms (step 3): tick 0 runs as soon as it is there
+    loop._take([_odometry(s, 3, 0.0061, x=0.5)], feed=True)
+    assert loop.off_grid
+    loop.wall_act(T0 + 0.0065)
+    assert cmd_steps() == [0] and loop.ticks_on_deadline == 0
+    # no newer sample: tick 1 (instant 20 ms) waits until its deadline, half a period later (30 ms) ...
+    assert loop.wall_wake_s(T0 + 0.0065) == pytest.approx(T0 + 0.030)
+    loop.wall_act(T0 + 0.0299)
+    assert cmd_steps() == [0]
+    # ... and then runs on the newest sample, as it is (no extrapolation), stamped with its own tick
+    loop.wall_act(T0 + 0.0301)
+    assert cmd_steps() == [0, 10] and loop.ticks_on_deadline == 1 and loop.ticks_skipped == 0
+    assert loop.core.sample.step == 3 and loop.core.sample.state[0] == 0.5
+    cmd = shell.bus.of_type("cmd")[-1]
+    assert cmd["t_s"] == 10 / s.rates.physics_hz and cmd["mode"] == "velocity"
+    assert shell.bus.of_type("share")[-1]["t_s"] == 0.0061  # the share carries the sample's instant
+    assert loop.wall_wake_s(T0 + 0.0301) == pytest.approx(T0 + 0.050)
+    # a sample measured at 94.3 ms (step 47) arriving late: tick 4 runs on it, ticks 2 and 3 are skipped
+    loop._take([_odometry(s, 47, 0.0943, x=0.6)], feed=True)
+    loop.wall_act(T0 + 0.0945)
+    assert cmd_steps() == [0, 10, 40] and loop.ticks_skipped == 2 and loop.ticks_on_deadline == 1
+    # far behind (a stalled machine): the newest tick that is due runs, the others are counted as skipped
+    loop.wall_act(T0 + 0.2001)
+    assert cmd_steps() == [0, 10, 40, 90] and loop.ticks_skipped == 6 and loop.ticks_on_deadline == 2
+    d = loop.diagnostics()
+    assert (d["ticks_done"], d["ticks_skipped"], d["ticks_on_deadline"]) == (4, 6, 2)
+
+
+@pytest.mark.xfail(
+    strict=True,
+    reason="the core's Receiver hands a sample over when the tick's instant reaches its t_s, so a tick "
+    "triggered by a sample measured after its instant runs on the previous sample (formation/team/receiver.py)",
+)
+def test_a_tick_triggered_by_a_sample_measured_after_its_instant_runs_on_that_sample():
+    # docs/wire-contract.md, "Time stamps": tick K runs as soon as a sample with step >= K is held, "on the
+    # newest sample it holds"; the share check allows its t_s up to half a period after the tick's instant
+    s = _turtlebot3()
+    shell, loop = _wall_loop(s)
+    loop._take([_odometry(s, 0, 0.0, x=0.5)], feed=True)
+    loop.wall_act(T0 + 0.0005)
+    loop._take([_odometry(s, 13, 0.0261, x=0.6)], feed=True)  # tick 1's instant is 20 ms
+    loop.wall_act(T0 + 0.0262)
+    assert [c["step"] for c in shell.bus.of_type("cmd")] == [0, 10]
+    assert loop.core.sample.step == 13 and shell.bus.of_type("share")[-1]["t_s"] == 0.0261
+
+
+def test_the_emulators_on_grid_samples_are_waited_for_not_run_at_the_deadline():
+    s = _turtlebot3()
+    shell, loop = _wall_loop(s)
+    loop._take([arrival(Kind.SENSOR, wire.sensor_fields(PlantCore(s).sample(WALL_ROBOT)), sender=WALL_ROBOT)], True)
+    loop.wall_act(T0 + 0.001)
+    assert not loop.off_grid and [c["step"] for c in shell.bus.of_type("cmd")] == [0]
+    loop.wall_act(T0 + 0.070)  # ticks 1..3 past their deadlines, but their own samples have not come
+    assert [c["step"] for c in shell.bus.of_type("cmd")] == [0] and loop.ticks_on_deadline == 0
+    assert loop.wall_wake_s(T0 + 0.070) == pytest.approx(T0 + 0.170)  # it just looks again
+    plant = PlantCore(s)
+    plant.advance(30)
+    loop._take([arrival(Kind.SENSOR, wire.sensor_fields(plant.sample(WALL_ROBOT)), sender=WALL_ROBOT)], True)
+    loop.wall_act(T0 + 0.071)
+    assert [c["step"] for c in shell.bus.of_type("cmd")] == [0, 30] and loop.ticks_skipped == 2
+
+
+def test_with_samples_not_at_every_tick_a_tick_runs_at_its_deadline_even_before_the_first_sample():
+    s = _turtlebot3(sensor_hz=25)  # a sample every other tick: the deadline runs the ticks in between
+    shell, loop = _wall_loop(s)
+    loop.wall_act(T0 + 0.0101)  # tick 0's deadline, nothing received: the robot is commanded to rest
+    cmd, share = shell.bus.of_type("cmd"), shell.bus.of_type("share")
+    assert [c["step"] for c in cmd] == [0] and loop.ticks_on_deadline == 1
+    assert (cmd[0]["mode"], cmd[0]["v_mps"], cmd[0]["omega_radps"]) == ("velocity", 0.0, 0.0)
+    assert share[0]["hops"] == -2  # no state yet
+    loop._take([_odometry(s, 9, 0.0181)], feed=True)
+    loop.wall_act(T0 + 0.0182)  # a sample before tick 1's instant does not run tick 1 early
+    assert [c["step"] for c in shell.bus.of_type("cmd")] == [0]
+    loop.wall_act(T0 + 0.0301)
+    assert [c["step"] for c in shell.bus.of_type("cmd")] == [0, 10] and loop.core.sample.step == 9
