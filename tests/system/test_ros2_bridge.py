@@ -1,6 +1,7 @@
 """The ROS 2 bridge live on 127.0.0.1: a team with robots 3 and 4 behind it and the fake TurtleBot3s
-converges; a stop, the launcher's loss or SIGINT to the bridge brakes the robots; malformed odometry is counted and dropped;
-a robot whose odometry stops is braked and reported. Every process is ended by pid."""
+converges; a stop, the launcher's loss or SIGINT to the bridge brakes the robots; malformed odometry
+is counted and dropped; a robot whose odometry stops is braked and reported. Every process is ended
+by pid."""
 
 from __future__ import annotations
 
