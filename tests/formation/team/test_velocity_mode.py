@@ -58,6 +58,37 @@ def test_a_yaw_rate_set_point_settles_as_well_as_a_speed_set_point(name):
     assert np.abs(yaw - 0.5).max() < 0.005
 
 
+def _one_step_of_disturbance(s) -> tuple[float, float, float]:
+    """The yaw-rate and speed scatter of a velocity-commanded robot, rad/s and m/s: its disturbance
+    acting for one physics step h (the servo is deadbeat). Yaw: h (dz + d (cos dy - sin dx)) / (I - m d^2),
+    at most h b (1 + d sqrt 2) / (I - m d^2); its standard deviation h b sqrt((1 + d^2) / 3) / (I - m d^2)
+    (dx, dy, dz uniform in +-b). Speed: at most h b sqrt 2 / m."""
+    p, h = s.robot, 1.0 / s.rates.physics_hz
+    b, d, yaw_inertia = p.disturbance_bound, p.head_offset_m, p.inertia_kgm2 - p.mass_kg * p.head_offset_m**2
+    yaw_max = h * b * (1 + d * math.sqrt(2)) / yaw_inertia
+    yaw_std = h * b * math.sqrt((1 + d * d) / 3) / yaw_inertia
+    return yaw_max, yaw_std, h * b * math.sqrt(2) / p.mass_kg
+
+
+@pytest.mark.parametrize(
+    "name, yaw_std_radps", [("paper-100hz", 0.12), ("turtlebot3", 0.0027)], ids=["paper", "turtlebot3"]
+)
+def test_a_yaw_rate_set_point_scatters_by_one_physics_step_of_disturbance(name, yaw_std_radps):
+    """With the disturbance on, every sample of a held 0.5 rad/s set-point is within one physics step of
+    the disturbance (the paper's 32 g robot: +-0.22 rad/s, std 0.12; a TurtleBot3: +-0.005, std 0.003)."""
+    plant, s = _plant(name)
+    hz = s.rates.physics_hz
+    yaw_max, yaw_std, speed_max = _one_step_of_disturbance(s)
+    assert yaw_std == pytest.approx(yaw_std_radps, rel=0.05)
+    yaw = _hold(plant, 1, 0.0, 0.5, 4 * hz)[-2 * hz :, 1]  # the last 2 s
+    assert np.abs(yaw - 0.5).max() <= yaw_max * (1 + 1e-3)
+    assert np.abs(yaw - 0.5).max() > 0.9 * yaw_max  # and it reaches that: the disturbance is all of it
+    assert (yaw - 0.5).std() == pytest.approx(yaw_std, rel=0.1)
+    plant, _ = _plant(name)
+    speed = _hold(plant, 1, 0.1, 0.0, 4 * hz)[-2 * hz :, 0]
+    assert np.abs(speed - 0.1).max() <= speed_max * (1 + 1e-3)
+
+
 def test_the_speed_loop_is_a_first_order_lag_with_its_time_constant():
     plant, s = _plant("turtlebot3", disturbance=0.0)
     tau = s.robot.speed_loop_time_constant_s
