@@ -17,7 +17,10 @@ What it does, by the contract's sections:
   torque model into body accelerations, integrated into velocity set-points; the newest command by step
   holds, an older one is ignored; the watchdog brings a robot to rest without fresh commands;
 - the end: every robot is braked (zero set-points) on ``stop``, at the end of the duration, when the
-  launcher's token ``alive/launcher`` disappears, and on SIGINT/SIGTERM; then the process exits.
+  launcher's token ``alive/launcher`` disappears, and on SIGINT/SIGTERM; then the process exits;
+- diag: a minimal ``diag/<role>`` once a second and once more at the end (``"final": true``): samples
+  published and the sensor rate achieved, per robot and for the process, which ``formation run`` puts
+  into metrics.json (``realtime``, and the hardware report's rates).
 
 Run a team whose robots 3 and 4 are this bridge:
 
@@ -114,6 +117,7 @@ class BridgedRobot:
         self.last_torque_wall: float | None = None
         self.watchdog_brakes = 0  # times fresh commands stopped coming and the watchdog braked
         self.was_stale = False
+        self.samples_published = 0
 
     def command(self, msg: dict, now: float) -> None:
         if msg["step"] <= self.newest_step:
@@ -219,6 +223,7 @@ def main() -> int:
                 express=True,
             )
             robots[rid] = BridgedRobot(rid, sc["robots"][rid]["pose"], sc["robots"][rid]["model"], pub)
+        state["diag_pub"] = session.declare_publisher(f"{root}/diag/{role}")
         subs = [session.declare_subscriber(f"{root}/robot/{rid}/cmd", on_cmd) for rid in ids]
         subs.append(session.declare_subscriber(f"{root}/ctl/*", on_ctl))
         subs.append(session.liveliness().declare_subscriber(f"{root}/alive/launcher", on_launcher, history=True))
@@ -247,6 +252,7 @@ def _run(state: dict, lock: threading.Lock, robots: dict[int, BridgedRobot], rol
     end_wall = t0 + round(duration_s * physics_hz) / physics_hz
     period = 1.0 / sensor_hz
     k, last, braked_at = 0, t0, None
+    diag, next_diag = Diag(state["diag_pub"], role, t0), t0 + 1.0
     while True:
         due = t0 + k * period
         time.sleep(max(0.0, due - time.time()))
@@ -271,15 +277,48 @@ def _run(state: dict, lock: threading.Lock, robots: dict[int, BridgedRobot], rol
                            "robot": rb.id, "step": floor_step(t_s, physics_hz), "t_s": t_s,
                            "state": rb.head_state()}  # fmt: skip
                     rb.pub.put(msgpack.packb(msg, use_bin_type=True))
+                    rb.samples_published += 1
             last = now
+            done = state["stop"] is not None and now - (braked_at or now) >= BRAKE_HOLD_S
+            if now >= next_diag or done:
+                diag.publish(robots, state, braked_at or now, final=done)
+                next_diag = now + 1.0
             if state["stop"] is not None:
                 braked_at = braked_at or now
-                if now - braked_at >= BRAKE_HOLD_S:
+                if done:
                     brakes = ", ".join(f"robot {rb.id} {rb.watchdog_brakes}" for rb in robots.values())
                     print(f"bridge_template: {role} braked and done ({state['stop']}; {state['dropped']} dropped;"
                           f" watchdog brakes: {brakes})")  # fmt: skip
+                    time.sleep(0.2)  # the final diag's time to leave before the session closes
                     return
         k += 1
+
+
+class Diag:
+    """``diag/<role>``: free-form counters (the contract's ``diag`` message: ``role`` and ``body``)."""
+
+    def __init__(self, pub, role: str, t0: float):
+        self.pub, self.role, self.t0, self.seq = pub, role, t0, 0
+
+    def publish(self, robots: dict[int, BridgedRobot], state: dict, until: float, final: bool) -> None:
+        elapsed = until - self.t0
+        rate = {rb.id: rb.samples_published / elapsed if elapsed > 0 else None for rb in robots.values()}
+        body = {
+            "role": self.role,
+            "kind": "bridge-template",
+            "robots": {str(r): {"samples_published": robots[r].samples_published, "achieved_sensor_hz": hz,
+                                "watchdog_trips": robots[r].watchdog_brakes} for r, hz in rate.items()},
+            "samples_published": sum(rb.samples_published for rb in robots.values()),
+            "achieved_sensor_hz": None if None in rate.values() else min(rate.values()),
+            "watchdog_trips": sum(rb.watchdog_brakes for rb in robots.values()),
+            "dropped": state["dropped"],
+            "stop_reason": state["stop"],
+            "final": final,
+        }  # fmt: skip
+        self.seq += 1
+        msg = {"v": SCHEMA_VERSION, "type": "diag", "sender": self.role, "seq": self.seq, "sent_s": time.time(),
+               "role": self.role, "body": body}  # fmt: skip
+        self.pub.put(msgpack.packb(msg, use_bin_type=True))
 
 
 if __name__ == "__main__":

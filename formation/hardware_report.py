@@ -15,7 +15,9 @@ control rows at the control rate), so ``formation simulate`` and the networked m
   speed by more than 2 %; accelerations measured from the states over 0.1 s by more than 10 %,
   margins for the disturbance's jitter; torques of torque-commanded robots beyond the
   limit). A real robot would have refused that: ``within_limits`` is false.
-- the peak body accelerations asked for against the allowed ones, and the rates achieved.
+- the peak body accelerations asked for against the allowed ones, and the rates achieved (of the
+  recorded rows; in a bridged run the launcher puts the robot sides' own sensor rates in their place,
+  ``merge.bridged_sensor_rates`` in tools/launcher: there a period without a bridged sample is a held row).
 """
 
 from __future__ import annotations

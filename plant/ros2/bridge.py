@@ -17,8 +17,9 @@ cmd_vel out) and, on the team side:
   launcher's token ``alive/launcher`` disappears, and on SIGINT/SIGTERM. The process then holds the
   brake for ``--brake-hold`` s and exits; the robot's own cmd_vel timeout keeps it at rest.
 
-Its diag (``diag/<role>`` at 1 Hz, ``OUT/diag/<role file>.json`` at exit) carries the figures of
-:mod:`.bridge_stats`, which fill metrics.json's ``realtime`` for a bridged run.
+Its diag (``diag/<role>`` at 1 Hz and once more at the end with ``"final": true``, ``OUT/diag/<role
+file>.json`` at exit) carries the figures of :mod:`.bridge_stats`, which fill metrics.json's ``realtime``
+for a bridged run (a launcher that did not start the bridge collects them over Zenoh).
 """
 
 from __future__ import annotations
@@ -46,6 +47,7 @@ from .node import Ros2Context
 log = logging.getLogger("formation.bridge")
 
 DIAG_PERIOD_S = 1.0
+FINAL_DIAG_FLUSH_S = 0.2  # the final diag's time to leave before the session closes
 EVENTS_KEPT = 200
 
 
@@ -332,6 +334,8 @@ def main(opts: Ros2BridgeOptions) -> int:
             if start is None:
                 return 0
             bridge.run(start.t0_wall_s)
+            bridge.send_diag("diag", {"role": opts.role, "body": {**bridge.diagnostics(), "final": True}})
+            time.sleep(FINAL_DIAG_FLUSH_S)  # a launcher that did not start this bridge reads it from here
             log.info("%s done: %s", opts.role, bridge.latch.reason)
             return 1 if bridge.launcher_lost and not shell.stopping else 0
         finally:

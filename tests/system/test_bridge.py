@@ -1,5 +1,6 @@
 """A bridge written from the wire contract alone (examples/bridge_template.py) drives the leader, or two
-followers from one process; a run whose bridge never comes says so in one line, without a traceback."""
+followers from one process (its diagnostics reach metrics.json over Zenoh); a run whose bridge never
+comes says so in one line, without a traceback."""
 
 from __future__ import annotations
 
@@ -88,6 +89,15 @@ def test_one_template_process_serves_robots_3_and_4(tmp_path):
     assert m["final_E"] < 0.5 * ts["E"][0], (m["final_E"], ts["E"][0])
     assert (tmp_path / "diag" / "plant-1-2-5-6.json").exists()
     assert m["network"]["rejected"].get("agent-3", {}) == {}  # its samples passed every agent's checks
+    # its minimal diag, collected over Zenoh by the launcher, is in the run directory and in metrics.json
+    diag = json.loads((tmp_path / "diag" / "plant-3-4.json").read_text())
+    assert diag["kind"] == "bridge-template" and diag["final"] and diag["collected_over"] == "zenoh"
+    rates = m["hardware"]["rates_achieved_hz"]
+    assert set(rates["sensor_by_robot"]) == {"1", "2", "3", "4", "5", "6"}
+    for r in ("3", "4"):  # 100 Hz sensing from the stand-in robots (generous: a loaded machine is late)
+        assert 50 < diag["robots"][r]["achieved_sensor_hz"] <= 101 and rates["sensor_by_robot"][r] > 50
+    assert m["realtime"]["achieved_sensor_hz"] == min(rates["sensor_by_robot"].values())
+    assert m["network"]["rejected"]["plant-3-4"] == {}
 
 
 def test_a_forgotten_bridge_is_one_clear_line_and_no_traceback(tmp_path, monkeypatch, capsys):

@@ -148,6 +148,50 @@ def test_the_team_converges_with_robots_3_and_4_behind_the_bridge_and_the_fake_t
         assert not reaper.survivors()
 
 
+def test_a_hand_started_bridges_figures_reach_metrics_json_over_zenoh(tmp_path):
+    """``formation run --bridge 3,4`` without --bridge-cmd, the bridge started by hand with its own --out
+    (as on another host): the launcher collects its diagnostics over Zenoh, so realtime and the
+    hardware report's sensor rates are the robot sides' (the fake robots' odometry: 30 Hz)."""
+    reaper = Reaper()
+    out, bridge_out = tmp_path / "run", tmp_path / "bridge-host"
+    port = free_port()
+    fake = FakeRobotProc(tmp_path, "--robots", "3,4")
+    bridge = None
+    run = LauncherProcess(
+        ["--scenario", "turtlebot3", "--duration", "8", "--bridge", "3,4", "--port", str(port), "--no-rerun"],
+        out, fresh_namespace("ros2hand"), reaper,
+    )  # fmt: skip
+    try:
+        assert run.wait_for("waiting for plant/3-4 (started elsewhere)", 60), run.output
+        bridge = start_bridge(bridge_out, out / "scenario.toml", run.namespace, f"tcp/127.0.0.1:{port}", fake.endpoint)
+        reaper.track(bridge.pid)
+        assert run.wait(150) == 0, run.output
+        assert bridge.wait(30) == 0
+        m = json.loads((out / "metrics.json").read_text())
+        assert m["run"]["exit"] == "ok"
+        collected = json.loads((out / "diag" / "plant-3-4.json").read_text())
+        assert collected["collected_over"] == "zenoh" and collected["final"], collected.get("stop_reason")
+        assert collected["kind"] == "ros2-bridge" and collected["brake_reason"] == "end of run"
+        # its own file went to its own --out
+        assert json.loads((bridge_out / "diag" / "plant-3-4.json").read_text())["brake_reason"] == "end of run"
+        rt = m["realtime"]
+        assert rt["achieved_sensor_hz"] is not None and 10 < rt["achieved_sensor_hz"] <= 51
+        assert rt["loop_latency_ms_p50"] is not None and rt["lateness_ms_p50"] is not None
+        rates = m["hardware"]["rates_achieved_hz"]
+        for r in ("3", "4"):  # odometry at 30 Hz, one sample per 50 Hz period at most
+            assert 10 < rates["sensor_by_robot"][r] <= 31, rates
+            assert rates["sensor_by_robot"][r] == collected["robots"][r]["achieved_sensor_hz"]
+        assert rates["sensor"] == min(rates["sensor_by_robot"].values()) < rates["sensor_recorded"]
+        assert m["monitor"]["held_samples"] > 0  # the rows' 50 Hz include held periods
+    finally:
+        if bridge is not None and bridge.poll() is None:
+            bridge.kill()
+            bridge.wait(5)
+        reaper.cleanup()
+        fake.end()
+        assert not reaper.survivors()
+
+
 @pytest.mark.parametrize("how", ["ctl/stop", "launcher lost", "SIGINT"])
 def test_stopping_the_team_brakes_the_fake_robots_within_their_timeout(tmp_path, how):
     s, path = turtlebot3(tmp_path)

@@ -8,19 +8,29 @@ on their own loopback port, which the bridge's ROS side connects to.
 
 from __future__ import annotations
 
+import json
+import os
 import sys
-from typing import TYPE_CHECKING
+import threading
+import time
+from functools import partial
+from pathlib import Path
+from typing import TYPE_CHECKING, Any
 
 from formation.errors import BadInput
 from formation.net.ports import LOOPBACK
+from formation.net.shell import role_file
 
 if TYPE_CHECKING:
+    from formation.net.bus import Bus
     from formation.scenario import Scenario
 
     from .launcher import Launcher
 
 FAKE_ROBOTS_ROLE = "ros2-fake-robot"
 BRIDGE_CMDS = ("ros2",)
+FINAL_DIAG_WAIT_S = 3.0  # after the teardown: how long to wait for a hand-started bridge's last diagnostics
+GONE_GRACE_S = 0.3  # a bridge whose token is gone: its last diagnostics may still be on the way
 
 
 def check_bridge_cmd(
@@ -83,3 +93,64 @@ def forgotten_bridge_hint(launcher: Launcher) -> str:
         f"--namespace {launcher.namespace} --connect tcp/{LOOPBACK}:{launcher.port} (or let the run start it: "
         "--bridge-cmd ros2)"
     )
+
+
+class ExternalDiag:
+    """The diagnostics of robot sides the launcher did not start (``--bridge`` without ``--bridge-cmd``: a
+    bridge started by hand, perhaps on another host), as they publish them on ``diag/<role>``.
+
+    The newest body per role is kept; at the end it goes to ``OUT/diag/<role file>.json`` (unless the
+    bridge wrote its own file there), so metrics.json's ``realtime`` and the hardware report's rates
+    include a hand-started bridge as they include a spawned one.
+    """
+
+    def __init__(self, bus: Bus, roles: list[str]):
+        self.roles = set(roles)
+        self.latest: dict[str, dict[str, Any]] = {}
+        self._gone_at: dict[str, float] = {}
+        self._cond = threading.Condition()
+        for role in roles:
+            bus.subscribe(bus.keys.diag(role), "diag", partial(self._on_diag, role))
+        bus.watch_alive(self._on_alive)
+
+    def _on_diag(self, role: str, _env: Any, fields: dict[str, Any]) -> None:
+        body = fields.get("body")
+        if fields.get("role") == role and isinstance(body, dict):
+            with self._cond:
+                self.latest[role] = body
+                self._cond.notify_all()
+
+    def _on_alive(self, role: str, up: bool) -> None:
+        if role in self.roles:
+            with self._cond:
+                if up:
+                    self._gone_at.pop(role, None)
+                else:
+                    self._gone_at[role] = time.monotonic()
+                self._cond.notify_all()
+
+    def _done(self, role: str, now: float) -> bool:
+        gone = self._gone_at.get(role)
+        if gone is None:
+            return False  # still running: its file (same host) and its last figures are yet to come
+        return bool(self.latest.get(role, {}).get("final")) or now - gone >= GONE_GRACE_S
+
+    def wait_final(self, timeout_s: float = FINAL_DIAG_WAIT_S) -> None:
+        """Block until every role has ended (its token gone) with its final diagnostics, at most ``timeout_s``."""
+        deadline = time.monotonic() + timeout_s
+        with self._cond:
+            while not all(self._done(r, time.monotonic()) for r in self.roles) and time.monotonic() < deadline:
+                self._cond.wait(0.1)
+
+    def write(self, out: Path) -> None:
+        """Each role's newest diagnostics into ``OUT/diag/<role file>.json``, unless the file is there."""
+        with self._cond:
+            latest = dict(self.latest)
+        for role, body in latest.items():
+            path = Path(out) / "diag" / f"{role_file(role)}.json"
+            if path.exists():
+                continue  # the bridge ran on this host with the run's --out: its own file is final
+            path.parent.mkdir(parents=True, exist_ok=True)
+            tmp = path.with_suffix(".json.tmp")
+            tmp.write_text(json.dumps({**body, "collected_over": "zenoh"}, indent=2) + "\n")
+            os.replace(tmp, path)

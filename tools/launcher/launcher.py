@@ -37,7 +37,7 @@ from formation.scenario import Scenario
 
 from .argv import child_argv
 from .barrier import READY_TIMEOUT_S, START_DELAY_S, RoleWatch, start_run
-from .bridged import FAKE_ROBOTS_ROLE, check_bridge_cmd, forgotten_bridge_hint
+from .bridged import FAKE_ROBOTS_ROLE, ExternalDiag, check_bridge_cmd, forgotten_bridge_hint
 from .events import watch_events
 from .grouping import agent_groups, group_role, hosted_roles, launcher_config
 from .merge import merge_results
@@ -160,6 +160,7 @@ class Launcher:
         self.refused: str | None = None  # another launcher holds the namespace
         self.supervisor: Supervisor | None = None  # process faults and restarts (wall clock, after start)
         self.versions: RobotSideVersions | None = None  # warns when a robot side sends wire version 1
+        self.external_diag: ExternalDiag | None = None  # hand-started bridges' diagnostics, over Zenoh
         self._port_given = listen_port is not None
         self.recording_note: str | None = None  # a recording the launcher had to repair
         self.interrupted = False
@@ -313,6 +314,8 @@ class Launcher:
                     self._run(bus)
                 finally:
                     self._teardown()  # while the session is open: the stop message must get out
+                    if self.external_diag is not None and self.external_diag.latest:
+                        self.external_diag.wait_final()  # a hand-started bridge's last figures
         finally:
             for s, h in old.items():
                 signal.signal(s, h)
@@ -359,6 +362,8 @@ class Launcher:
         self.say(self.secure.banner if self.secure else BANNER_PLAIN)
         watch_events(bus, self.say, self.echo)  # safe stops and resumes on the console as they happen
         self.versions = RobotSideVersions(self.scenario.robot_ids, self.say).watch(bus)
+        if self.external_roles():
+            self.external_diag = ExternalDiag(bus, self.external_roles())
         self._wait_ready(bus)
         if self.refused:
             return

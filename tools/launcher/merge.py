@@ -10,6 +10,7 @@ from typing import TYPE_CHECKING, Any
 
 import numpy as np
 
+from formation.net.shell import role_file
 from formation.results import RunRecord, finite_or_null
 from formation.scenario import Scenario
 
@@ -70,6 +71,37 @@ def robot_sides_realtime(diag: dict[str, dict[str, Any]]) -> dict[str, Any]:
     return out
 
 
+def robot_sensor_rates(diag: dict[str, dict[str, Any]]) -> dict[str, float]:
+    """Per robot, the sensor rate its robot side achieved (samples published per wall second): the
+    emulator's one figure for each of its robots, a bridge's own per robot."""
+    rates: dict[str, float] = {}
+    for name, d in diag.items():
+        if not (name == "plant" or name.startswith("plant-")):
+            continue
+        robots = d.get("robots")
+        if isinstance(robots, dict):  # a bridge: figures per robot
+            for r, fig in robots.items():
+                hz = fig.get("achieved_sensor_hz") if isinstance(fig, dict) else None
+                if isinstance(hz, (int, float)):
+                    rates[str(r)] = float(hz)
+        elif isinstance(robots, list) and isinstance(d.get("achieved_sensor_hz"), (int, float)):
+            rates.update({str(r): float(d["achieved_sensor_hz"]) for r in robots})
+    return rates
+
+
+def bridged_sensor_rates(metrics: dict[str, Any], diag: dict[str, dict[str, Any]]) -> None:
+    """A bridged run's hardware report: the sensor rate achieved is the robot sides' (per robot, the
+    slowest as ``sensor``), not the monitor's rows, where a period without a bridged sample holds the
+    previous one; the rows' rate stays as ``sensor_recorded``."""
+    rates = robot_sensor_rates(diag)
+    achieved = (metrics.get("hardware") or {}).get("rates_achieved_hz")
+    if not rates or not isinstance(achieved, dict):
+        return
+    achieved["sensor_recorded"] = achieved.get("sensor")
+    achieved["sensor"] = min(rates.values())
+    achieved["sensor_by_robot"] = dict(sorted(rates.items(), key=lambda kv: int(kv[0])))
+
+
 def merge_results(launcher: Launcher, wall_s: float) -> dict[str, Any] | None:
     """metrics.json = the monitor's metrics + real-time and network figures from every process."""
     path = launcher.out / "metrics.json"
@@ -81,12 +113,19 @@ def merge_results(launcher: Launcher, wall_s: float) -> dict[str, Any] | None:
             launcher.say("no metrics.json: neither the monitor nor the plant wrote results")
             return None
         launcher.say("metrics.json computed from the plant's ground truth (the monitor's are missing)")
+    external = getattr(launcher, "external_diag", None)
+    if external is not None:  # bridges started by hand: their diagnostics as they published them
+        external.write(launcher.out)
+    names = [n for c in launcher.children for n in c.diag_names]  # a hosting process: one per agent
+    names += [role_file(r) for r in launcher.external_roles()]
     diag = {}
-    for name in (n for c in launcher.children for n in c.diag_names):  # a hosting process: one per agent
+    for name in names:
         f = launcher.out / "diag" / f"{name}.json"
         if f.exists():
             diag[name] = json.loads(f.read_text())
     plant = robot_sides_realtime(diag)
+    if launcher.bridged:
+        bridged_sensor_rates(metrics, diag)
     failure = launcher.failure or launcher.monitor_failure
     metrics["run"] = {
         "clock": launcher.clock,
