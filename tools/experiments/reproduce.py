@@ -108,6 +108,22 @@ def markdown(rows: dict[str, Any], s: scenario_mod.Scenario, sample_period_s: fl
     return "\n".join(lines) + "\n"
 
 
+def base_scenario(
+    scenario_name: str = "paper",
+    duration_s: float | None = None,
+    seed: int | None = None,
+    budget_mps2: float | None = None,
+) -> scenario_mod.Scenario:
+    """The scenario ``reproduce`` runs every law on (``with_overrides(controller=...)`` gives each run)."""
+    base = scenario_mod.load(scenario_name).with_overrides(duration_s=duration_s, seed=seed)
+    if budget_mps2 is not None:
+        import dataclasses
+
+        base = dataclasses.replace(base, agent=dataclasses.replace(base.agent, max_accel_mps2=float(budget_mps2)))
+        base.agent.check("--budget")
+    return base
+
+
 def reproduce(
     out: Path,
     duration_s: float | None = None,
@@ -117,12 +133,7 @@ def reproduce(
 ) -> int:
     """Run every law on one scenario; ``budget_mps2`` caps every law's |u| (a matched effort budget)."""
     out = Path(out)
-    base = scenario_mod.load(scenario_name).with_overrides(duration_s=duration_s, seed=seed)
-    if budget_mps2 is not None:
-        import dataclasses
-
-        base = dataclasses.replace(base, agent=dataclasses.replace(base.agent, max_accel_mps2=float(budget_mps2)))
-        base.agent.check("--budget")
+    base = base_scenario(scenario_name, duration_s, seed, budget_mps2)
     results = {}
     records = {}
     for c in CONTROLLERS:

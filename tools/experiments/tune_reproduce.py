@@ -53,14 +53,14 @@ def load_tuned(directory: Path) -> dict[str, scenario_mod.Scenario]:
     return out
 
 
-def _defaults_of(tuned: scenario_mod.Scenario, law: str) -> scenario_mod.Scenario:
+def defaults_of(tuned: scenario_mod.Scenario, law: str) -> scenario_mod.Scenario:
     """The same scenario and budget with the law's documented default gains."""
     gains = dict(tuned.gains)
     gains[law] = LAWS[law][0]()
     return dataclasses.replace(tuned, gains=gains)
 
 
-def _run(job: tuple[str, int, dict[str, float], str | None]) -> dict[str, float]:
+def run_one(job: tuple[str, int, dict[str, float], str | None]) -> dict[str, float]:
     """One evaluation run; with a cache folder, a run already made (same scenario, seed, faults) is read back."""
     from formation import compiled_physics
     from formation.simulation import simulate
@@ -82,6 +82,19 @@ def _run(job: tuple[str, int, dict[str, float], str | None]) -> dict[str, float]
     return row
 
 
+def evaluation_jobs(
+    scenarios: dict[str, scenario_mod.Scenario],
+    seeds: tuple[int, ...],
+    net: dict[str, float],
+    cache: Path | None = None,
+) -> list[tuple[str, int, dict[str, float], str | None]]:
+    """The :func:`run_one` jobs of an evaluation: every law's scenario on every seed, law by law."""
+    where = None if cache is None else str(cache)
+    # the name and description do not change a run: leave them out of the cache key
+    texts = [dataclasses.replace(s, name="evaluation", description="").to_toml() for s in scenarios.values()]
+    return [(text, seed, net, where) for text in texts for seed in seeds]
+
+
 def evaluate(
     scenarios: dict[str, scenario_mod.Scenario],
     seeds: tuple[int, ...],
@@ -92,12 +105,16 @@ def evaluate(
     """Per law, per measure: the values over ``seeds`` (in seed order)."""
     if cache is not None:
         cache.mkdir(parents=True, exist_ok=True)
-    where = None if cache is None else str(cache)
-    # the name and description do not change a run: leave them out of the cache key
-    texts = [dataclasses.replace(s, name="evaluation", description="").to_toml() for s in scenarios.values()]
-    jobs = [(text, seed, net, where) for text in texts for seed in seeds]
+    jobs = evaluation_jobs(scenarios, seeds, net, cache)
     with ProcessPoolExecutor(max_workers=workers) as pool:
-        results = list(pool.map(_run, jobs, chunksize=2))
+        results = list(pool.map(run_one, jobs, chunksize=2))
+    return per_law(scenarios, seeds, results)
+
+
+def per_law(
+    scenarios: dict[str, scenario_mod.Scenario], seeds: tuple[int, ...], results: list[dict[str, float]]
+) -> dict[str, dict[str, np.ndarray]]:
+    """The results of :func:`evaluation_jobs` (in their order), per law and measure, over ``seeds``."""
     out = {}
     for k, law in enumerate(scenarios):
         rows = results[k * len(seeds) : (k + 1) * len(seeds)]
@@ -182,7 +199,7 @@ def reproduce_tuned(
     directory, out = Path(directory), Path(out)
     eval_seeds = parse_seeds(seeds)
     tuned = load_tuned(directory)
-    defaults = {law: _defaults_of(s, law) for law, s in tuned.items()}
+    defaults = {law: defaults_of(s, law) for law, s in tuned.items()}
     gains = {law: {k: getattr(s.gains[law], k) for k in vars(s.gains[law])} for law, s in tuned.items()}
     workers = workers or os.cpu_count() or 1
     out.mkdir(parents=True, exist_ok=True)
@@ -215,4 +232,14 @@ def reproduce_tuned(
     return 0
 
 
-__all__ = ["load_tuned", "paired_permutation_p", "reproduce_tuned"]
+__all__ = [
+    "defaults_of",
+    "evaluate",
+    "evaluation_jobs",
+    "load_tuned",
+    "markdown",
+    "paired_permutation_p",
+    "per_law",
+    "reproduce_tuned",
+    "run_one",
+]
