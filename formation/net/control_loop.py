@@ -46,7 +46,7 @@ class ControlCore(Protocol):
 
     def receive_share(self, share: SharedState) -> None: ...
 
-    def step(self, step: int) -> ControlStep: ...
+    def step(self, step: int, deliver_until_s: float | None = None) -> ControlStep: ...
 
     def diagnostics(self) -> dict[str, Any]: ...
 
@@ -97,6 +97,7 @@ class ControlLoop:
         self.raw_shares: dict[int, dict[int, SharedState]] = {j: {} for j in hears}
         self.fed_share_step = {j: -1 for j in hears}
         self.newest_sample_step = -1  # the newest sample seen
+        self.newest_sample_t_s = -1.0  # its instant (s; off the grid for a bridge's odometry)
         self.newest_tick_sample = -1  # wall clock: the newest sample taken at a control instant
         self.clock_steps: deque[int] = deque()
         self.ticks_done = 0
@@ -126,7 +127,8 @@ class ControlLoop:
                 continue
             if a.kind is Kind.SENSOR:
                 sample = wire.sensor_from(a.fields)
-                self.newest_sample_step = max(self.newest_sample_step, sample.step)
+                if sample.step > self.newest_sample_step:
+                    self.newest_sample_step, self.newest_sample_t_s = sample.step, sample.t_s
                 if sample.step % self.sched.sensor_steps:
                     self.off_grid = True
                 if self.sched.is_tick(sample.step):
@@ -152,9 +154,9 @@ class ControlLoop:
                 self.core.receive_share(hist.pop(s))
                 self.fed_share_step[j] = max(self.fed_share_step[j], s)
 
-    def _run_step(self, k: int, step: int) -> None:
+    def _run_step(self, k: int, step: int, deliver_until_s: float | None = None) -> None:
         t0 = time.perf_counter()
-        res = self.core.step(step)
+        res = self.core.step(step, deliver_until_s)
         self.compute_s.append(time.perf_counter() - t0)
         try:  # a law gone unstable stops the run now, loudly, instead of being refused by every receiver
             check_step(res, self.role)
@@ -282,7 +284,9 @@ class ControlLoop:
             if by_deadline > by_sample:
                 self.ticks_on_deadline += 1  # no sample of the tick yet: it ran on an older one
             self.ticks_skipped += k - self.k_next
-            self._run_step(k, sched.tick_step(k))
+            # on the newest sample held, also one measured after the tick's instant (off-grid odometry
+            # that triggered it): the core is handed what arrived by then, not only by the instant
+            self._run_step(k, sched.tick_step(k), self.newest_sample_t_s)
             self.k_next = k + 1
         if now >= self.next_diag_s:
             self.send_diag("diag", {"role": self.role, "body": self.diagnostics(LIVE_WINDOW)})

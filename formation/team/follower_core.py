@@ -83,10 +83,15 @@ class FollowerCore(Receiver):
             return share.z + age * share.vel + (0.5 * age * age) * share.u, share.vel + age * share.u
         return share.z, share.vel
 
-    def step(self, step: int) -> ControlStep:
-        """One control step at physics step ``step``, from what has been delivered by then."""
+    def step(self, step: int, deliver_until_s: float | None = None) -> ControlStep:
+        """One control step at physics step ``step``, from what has been delivered by then.
+
+        ``deliver_until_s`` (wall clock): messages due by then are delivered too, when it is after the
+        step's instant (a sample measured after the instant triggered the step: contract v2, the
+        newest sample held); the step's own instant stays ``step`` for ages and commands.
+        """
         now = step / self.physics_hz
-        self._deliver(now)
+        self._deliver(now if deliver_until_s is None or deliver_until_s < now else deliver_until_s)
         sample = self.sample
         if sample is None:  # not one sensor sample yet: nothing is known, command nothing
             self.waiting_steps += 1

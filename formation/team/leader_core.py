@@ -30,10 +30,15 @@ class LeaderCore(Receiver):
         self.h = 1.0 / scenario.rates.control_hz
         self.limited_steps: dict[str, int] = {}  # steps where a limit of the robot cut u, per limit
 
-    def step(self, step: int) -> ControlStep:
-        """One control step at physics step ``step``: follow the reference from the latest sample."""
+    def step(self, step: int, deliver_until_s: float | None = None) -> ControlStep:
+        """One control step at physics step ``step``: follow the reference from the latest sample.
+
+        ``deliver_until_s`` (wall clock): messages due by then are delivered too, when it is after the
+        step's instant (a sample measured after the instant triggered the step: contract v2, the
+        newest sample held); the step's own instant stays ``step`` for ages and commands.
+        """
         now = step / self.physics_hz
-        self._deliver(now)
+        self._deliver(now if deliver_until_s is None or deliver_until_s < now else deliver_until_s)
         if self.sample is None:
             idle = idle_step(self.robot, step, now)
             idle.command = rest_command(self.robot, step, now, self.command_mode)

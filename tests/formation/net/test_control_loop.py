@@ -166,11 +166,6 @@ def test_an_off_grid_sample_runs_its_tick_at_once_and_a_tick_without_one_runs_at
     assert (d["ticks_done"], d["ticks_skipped"], d["ticks_on_deadline"]) == (4, 6, 2)
 
 
-@pytest.mark.xfail(
-    strict=True,
-    reason="the core's Receiver hands a sample over when the tick's instant reaches its t_s, so a tick "
-    "triggered by a sample measured after its instant runs on the previous sample (formation/team/receiver.py)",
-)
 def test_a_tick_triggered_by_a_sample_measured_after_its_instant_runs_on_that_sample():
     # docs/wire-contract.md, "Time stamps": tick K runs as soon as a sample with step >= K is held, "on the
     # newest sample it holds"; the share check allows its t_s up to half a period after the tick's instant
