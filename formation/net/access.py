@@ -40,6 +40,7 @@ from collections.abc import Iterable
 from pathlib import Path
 from typing import Any
 
+from ..errors import BadInput
 from ..scenario import Scenario
 from .bus import Keys
 from .certs import CA_CERT, USERS_FILE, common_name, password_path, role_pair, write_private
@@ -49,7 +50,7 @@ from .certs import CA_CERT, USERS_FILE, common_name, password_path, role_pair, w
 SHARED_MESSAGES = ("declare_subscriber", "declare_liveliness_subscriber", "liveliness_query")
 
 
-class AccessError(ValueError):
+class AccessError(BadInput):
     """A role that does not fit the scenario, a missing credential, an endpoint that is not secure."""
 
 

@@ -27,6 +27,8 @@ import stat
 from dataclasses import dataclass
 from pathlib import Path
 
+from ..errors import BadInput
+
 CA_CERT = "ca.pem"
 CA_KEY = "ca.key"
 DEFAULT_DAYS = 365
@@ -40,7 +42,7 @@ CN_RE = re.compile(r"^[A-Za-z0-9][A-Za-z0-9._-]{0,63}$")
 HOST_RE = re.compile(r"^[A-Za-z0-9*]([A-Za-z0-9.-]{0,252})$")
 
 
-class CertError(ValueError):
+class CertError(BadInput):
     """A bad role, host or directory: the message is one line naming it."""
 
 

@@ -20,11 +20,15 @@ def _load(path):
 
 
 def _run_cli(argv: list[str]) -> int:
-    """``formation certs ...`` through the command's own parser (its module's register())."""
+    """``formation certs ...`` through the command's own parser (its module's register()) and the
+    CLI's one place that turns failures into exit codes."""
+    from formation.tools.cli.main import run_command
+
     p = argparse.ArgumentParser(prog="formation")
     handlers = certs_cmd.register(p.add_subparsers(dest="command"))
     args = p.parse_args(argv)
-    return handlers[args.command](args)
+    args._commands = handlers
+    return run_command(args)
 
 
 def test_role_certificates_are_v3_with_cn_eku_san_and_chain(tmp_path):

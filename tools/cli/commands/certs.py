@@ -3,7 +3,6 @@
 from __future__ import annotations
 
 import argparse
-import sys
 from collections.abc import Callable
 from pathlib import Path
 
@@ -52,12 +51,12 @@ def _groups(args: argparse.Namespace, s) -> list[tuple[int, ...]] | None:
 
 
 def _cmd_certs(args: argparse.Namespace) -> int:
-    from formation.net.access import AccessError
-    from formation.net.certs import CertError, make_certs, make_users
+    from formation.errors import BadInput, FormationError
+    from formation.net.certs import make_certs, make_users
 
     try:
         if args.configs and not (args.scenario and args.namespace and args.endpoint):
-            raise ValueError(f"--configs {args.configs} needs --scenario, --namespace and --endpoint")
+            raise BadInput(f"--configs {args.configs} needs --scenario, --namespace and --endpoint")
         roles = _roles(args)
         if args.configs in ("router", "usrpwd") and "router" not in roles:
             roles.append("router")  # the hub's own certificate (and password)
@@ -69,9 +68,10 @@ def _cmd_certs(args: argparse.Namespace) -> int:
         )
         users = make_users(args.out, roles) if args.usrpwd or args.configs == "usrpwd" else None
         configs = _write_configs(args) if args.configs else []
-    except (CertError, AccessError, ValueError) as exc:
-        print(f"formation certs: {exc}", file=sys.stderr)
-        return 2
+    except FormationError:
+        raise  # CertError, AccessError, ScenarioError: run_command prints the line and its exit code
+    except ValueError as exc:  # a value the certificate library refuses (a bad --host, --days...)
+        raise BadInput(str(exc)) from None
     if pairs:
         print(f"certificates in {args.out} (CA: ca.pem; keep ca.key off the robots):")
     for p in pairs:

@@ -30,8 +30,9 @@ def _cmd_tune(args: argparse.Namespace) -> int:
         print(f"wrote {tune_figures.pareto_from_dirs(args.pareto_figure, out)}")
         return 0
     if args.out is None or args.controller is None:
-        print("formation tune: --controller and --out are required (or --pareto-figure DIR...)")
-        return 2
+        from formation.errors import BadInput
+
+        raise BadInput("--controller and --out are required (or --pareto-figure DIR...)")
     from formation.outdir import prepare_out
 
     # a study continues in its own directory (more --trials); any other non-empty one is refused
