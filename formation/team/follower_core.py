@@ -86,12 +86,9 @@ class FollowerCore(Receiver):
     def step(self, step: int, deliver_until_s: float | None = None) -> ControlStep:
         """One control step at physics step ``step``, from what has been delivered by then.
 
-        ``deliver_until_s`` (wall clock): messages due by then are delivered too, when it is after the
-        step's instant (a sample measured after the instant triggered the step: contract v2, the
-        newest sample held); the step's own instant stays ``step`` for ages and commands.
+        ``deliver_until_s``: see :meth:`~formation.team.receiver.Receiver.deliver_for_step`.
         """
-        now = step / self.physics_hz
-        self._deliver(now if deliver_until_s is None or deliver_until_s < now else deliver_until_s)
+        now = self.deliver_for_step(step, deliver_until_s)
         sample = self.sample
         if sample is None:  # not one sensor sample yet: nothing is known, command nothing
             self.waiting_steps += 1

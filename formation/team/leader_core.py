@@ -33,12 +33,9 @@ class LeaderCore(Receiver):
     def step(self, step: int, deliver_until_s: float | None = None) -> ControlStep:
         """One control step at physics step ``step``: follow the reference from the latest sample.
 
-        ``deliver_until_s`` (wall clock): messages due by then are delivered too, when it is after the
-        step's instant (a sample measured after the instant triggered the step: contract v2, the
-        newest sample held); the step's own instant stays ``step`` for ages and commands.
+        ``deliver_until_s``: see :meth:`~formation.team.receiver.Receiver.deliver_for_step`.
         """
-        now = step / self.physics_hz
-        self._deliver(now if deliver_until_s is None or deliver_until_s < now else deliver_until_s)
+        now = self.deliver_for_step(step, deliver_until_s)
         if self.sample is None:
             idle = idle_step(self.robot, step, now)
             idle.command = rest_command(self.robot, step, now, self.command_mode)

@@ -36,6 +36,17 @@ class Receiver:
         sent = share.step / self.physics_hz
         self.injector.receive("share", share.robot, self.robot, sent, share, SIZE_BYTES["share"])
 
+    def deliver_for_step(self, step: int, deliver_until_s: float | None = None) -> float:
+        """Deliver what is due at physics step ``step``; return its instant (s).
+
+        ``deliver_until_s`` (wall clock): messages due by then are delivered too, when it is after the
+        step's instant (a sample measured after the instant triggered the step: contract v2, the
+        newest sample held); the step's own instant stays the one for ages and commands.
+        """
+        now = step / self.physics_hz
+        self._deliver(now if deliver_until_s is None or deliver_until_s < now else deliver_until_s)
+        return now
+
     def _deliver(self, now_s: float) -> None:
         for channel, sender, msg in self.injector.due(now_s):
             if channel == "sensor":
