@@ -15,8 +15,12 @@ the numbers (or someone edited a table by hand).
 
 Register a table with::
 
-    @table("results-table1", slow=True)
+    @table("results-table1", slow=True, needs=reproduce_jobs)
     def results_table1() -> str: ...   # the Markdown between the markers, ending in a newline
+
+``needs`` (optional) returns the runs the table is made of (hashable jobs, see :mod:`.generators`);
+``process`` makes the runs of every table it is about to generate at once, in one process pool,
+before it formats any, so tables that share runs make them once and the cores stay busy.
 """
 
 from __future__ import annotations
@@ -40,20 +44,23 @@ class DocsTableError(BadInput):
 class TableSpec:
     name: str
     generate: Callable[[], str]
-    slow: bool  # minutes rather than seconds: excluded from the default test run, never from the command
+    slow: bool  # tens of seconds of runs: skipped by `formation docs-tables --cheap` (the test checks every table)
     doc: str
+    needs: Callable[[], list] | None = None  # the runs the table is made of (made at once by process)
 
 
 REGISTRY: dict[str, TableSpec] = {}
 
 
-def table(name: str, slow: bool = False) -> Callable[[Callable[[], str]], Callable[[], str]]:
+def table(
+    name: str, slow: bool = False, needs: Callable[[], list] | None = None
+) -> Callable[[Callable[[], str]], Callable[[], str]]:
     """Decorator: register ``fn() -> markdown`` as the generator of the table ``name``."""
 
     def add(fn: Callable[[], str]) -> Callable[[], str]:
         if name in REGISTRY:
             raise ValueError(f"table {name!r} registered twice")
-        REGISTRY[name] = TableSpec(name, fn, slow, (fn.__doc__ or "").strip().split("\n")[0])
+        REGISTRY[name] = TableSpec(name, fn, slow, (fn.__doc__ or "").strip().split("\n")[0], needs)
         return fn
 
     return add
@@ -114,14 +121,16 @@ def process(
 ) -> list[Outcome]:
     """Regenerate (or, with ``check``, only compare) the marked tables of ``files``.
 
-    ``names``: only these tables; ``include_slow=False`` skips generators registered as slow. A
-    generator used by several blocks runs once. ``report`` is called with each outcome as soon as
-    it is known (slow tables take minutes). A file is rewritten once all its tables are generated.
+    ``names``: only these tables; ``include_slow=False`` skips generators registered as slow. The
+    runs of every chosen table are made first, at once (see ``needs``); a generator used by several
+    blocks runs once. ``report`` is called with each outcome as soon as it is known. A file is
+    rewritten once all its tables are generated.
     """
-    from . import generators  # noqa: F401  (registers the generators)
+    from . import generators  # registers the generators
 
     outcomes: list[Outcome] = []
     cache: dict[str, str] = {}
+    work: list[tuple[Path, str, list[Block]]] = []
     for path in files:
         text = path.read_text(encoding="utf-8")
         blocks = find_blocks(path, text)
@@ -132,6 +141,10 @@ def process(
         chosen = [
             b for b in blocks if (names is None or b.name in names) and (include_slow or not REGISTRY[b.name].slow)
         ]
+        work.append((path, text, chosen))
+    specs = {b.name: REGISTRY[b.name] for _, _, chosen in work for b in chosen}
+    generators.prefetch(job for spec in specs.values() if spec.needs is not None for job in spec.needs())
+    for path, text, chosen in work:
         new_text, pos = [], 0
         for b in chosen:
             if b.name not in cache:

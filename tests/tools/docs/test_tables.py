@@ -2,7 +2,6 @@
 
 from __future__ import annotations
 
-import os
 from pathlib import Path
 
 import pytest
@@ -14,22 +13,50 @@ from formation.tools.docs.tables import REGISTRY, DocsTableError, TableSpec, doc
 DOCS = Path(__file__).resolve().parents[3] / "docs"
 
 
+def _differing(outcomes) -> list[str]:
+    return [f"{o.path}:{o.line} {o.name}\n{o.diff}" for o in outcomes if o.changed]
+
+
 def test_cheap_tables_in_the_docs_equal_a_fresh_run():
+    """The sweep's points, the tutorial's runs, the 100 Hz table: about 20 s of runs."""
     outcomes = process(doc_files(DOCS), check=True, include_slow=False)
     cheap = {name for name, spec in REGISTRY.items() if not spec.slow}
     assert cheap <= {o.name for o in outcomes}, "every cheap generator is placed in some doc"
-    differing = [f"{o.path}:{o.line} {o.name}\n{o.diff}" for o in outcomes if o.changed]
-    assert not differing, "run `formation docs-tables`:\n" + "\n".join(differing)
+    assert not _differing(outcomes), "run `formation docs-tables`:\n" + "\n".join(_differing(outcomes))
 
 
-ALL = os.environ.get("FORMATION_DOCS_TABLES_ALL")
-
-
-@pytest.mark.slow
-@pytest.mark.skipif(not ALL, reason="minutes of runs: set FORMATION_DOCS_TABLES_ALL=1")
+@pytest.mark.slow  # runs by default; `-m "not slow"` leaves it out of a quick local run
 def test_every_table_in_the_docs_equals_a_fresh_run():
-    differing = [o.name for o in process(doc_files(DOCS), check=True) if o.changed]
-    assert not differing
+    """All of them: Table 1 at 1 kHz over five seeds and under the budget, the held-out evaluation of
+    the tuned gains (320 runs), their training ISE. The runs are made once, in one process pool;
+    those of the cheap tables come from the test above (the generators keep them for the session)."""
+    outcomes = process(doc_files(DOCS), check=True)
+    assert set(REGISTRY) <= {o.name for o in outcomes}, "every generator is placed in some doc"
+    assert not _differing(outcomes), "run `formation docs-tables`:\n" + "\n".join(_differing(outcomes))
+
+
+# Tables outside markers are allowed only where the numbers are not deterministic: timings, and the
+# tuning studies (Optuna's trials, their wall time); every other table of numbers is generated.
+NOT_GENERATED = {
+    "results.md": ("Pareto fronts: ISE against chattering", "Tuning time", "Speed (this 2-core machine"),
+    "experiments.md": (),
+    "tutorial.md": ("1. Install and run the paper's team",),  # the files of a run directory: no numbers
+}
+
+
+@pytest.mark.parametrize("name", sorted(NOT_GENERATED))
+def test_every_table_of_numbers_is_between_markers(name):
+    path = DOCS / name
+    text = path.read_text(encoding="utf-8")
+    inside = [(text.count("\n", 0, b.start), text.count("\n", 0, b.end)) for b in find_blocks(path, text)]
+    heading, loose = "", []
+    for n, line in enumerate(text.split("\n")):
+        if line.startswith("#"):
+            heading = line.lstrip("#").strip()
+        if line.startswith("|---") and not any(lo <= n < hi for lo, hi in inside):
+            if not heading.startswith(NOT_GENERATED[name]):
+                loose.append(f"{path}:{n + 1}: a table under '{heading}' with no <!-- table:NAME --> markers")
+    assert not loose, "\n".join(loose)
 
 
 @pytest.fixture
