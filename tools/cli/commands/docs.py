@@ -65,7 +65,7 @@ def register(sub: argparse._SubParsersAction) -> dict[str, Callable[[argparse.Na
     )
     p.add_argument("--check", action="store_true", help="compare only; exit 1 if a table differs")
     p.add_argument("--only", nargs="+", metavar="NAME", help="only these tables")
-    p.add_argument("--cheap", action="store_true", help="skip the tables marked slow (minutes)")
+    p.add_argument("--cheap", action="store_true", help="skip the tables marked slow (~2 min of runs on 2 cores)")
     p.add_argument("--list", action="store_true", help="list the generators, their cost and where they are placed")
     p.add_argument("--docs", type=Path, default=None, metavar="DIR", help="the docs folder (default: ./docs)")
     return {"docs-tables": _cmd_docs_tables}
