@@ -8,7 +8,9 @@ through the code of the command that produces the numbers, so a table is what th
 - the results tables at the hand-picked gains run ``formation reproduce``'s scenarios
   (:func:`~formation.tools.experiments.reproduce.base_scenario`, its ``table`` of rows);
 - the held-out tables run ``formation reproduce --tuned examples/tuned`` (its ``evaluation_jobs``,
-  ``run_one`` and ``markdown``): the shipped tuned gains and the defaults on seeds 6-25.
+  ``run_one`` and ``markdown``): the shipped tuned gains and the defaults on seeds 6-25;
+- control.md's and robots.md's tables (:mod:`.control_tables`) run ``formation simulate``'s runs of
+  the scenarios they describe, sharing ``reproduce``'s where they are the same run.
 
 A generator declares the runs it needs (``needs``); :func:`prefetch` makes every run that the
 tables being processed need at once, in one process pool over the cores (the longest first), with
@@ -40,7 +42,8 @@ LAW_TITLES = {"soca": "SOCA", "dsmc": "DSMC", "adfoftsmc": "ADFOFTSMC", "adfofts
 
 # A job is a hashable tuple naming one run; its first item is its kind (see _work):
 #   ("sweep", spec_path, point)                        -> metrics, E(t), events of a sweep point
-#   ("reproduce", scenario, seed, budget, controller)  -> metrics.json of a `formation reproduce` run
+#   ("reproduce", scenario, seed, budget, controller)  -> the summary (see _summary) of a `formation reproduce` run
+#   ("scenario", toml_text)                            -> the summary of `formation simulate` of that scenario
 #   ("evaluation", toml_text, seed, net_items)         -> the row `formation reproduce --tuned` keeps
 Job = tuple[Any, ...]
 _cache: dict[Job, Any] = {}
@@ -63,6 +66,29 @@ def _simulate_point(args: tuple[str, Any]) -> dict[str, Any]:
     return {"metrics": m, "t": np.asarray(record.t), "E": np.asarray(record.E), "events": events}
 
 
+def _summary(record: Any) -> dict[str, Any]:
+    """What the tables read of a run: metrics.json's content and a few time series (small to send back).
+
+    ``t``, ``E``: the ground-truth samples; per control tick ``t_control``, the largest component of
+    |u| (``u_peak``), the largest |u| of a follower (``u_norm_peak``), the largest and the mean rho
+    over the followers' axes (``rho_max``, ``rho_mean``) and the followers' largest wheel torque
+    (``torque_peak``)."""
+    u, rho, torques = (np.asarray(x, float) for x in (record.u, record.rho, record.torques))
+    followers = [record.scenario.robot_ids.index(f.id) for f in record.scenario.followers]
+    empty = np.zeros(0)
+    return {
+        "metrics": record.metrics(),
+        "t": np.asarray(record.t, float),
+        "E": np.asarray(record.E, float),
+        "t_control": np.asarray(record.t_control, float),
+        "u_peak": np.abs(u).max(axis=(1, 2)) if u.size else empty,
+        "u_norm_peak": np.linalg.norm(u, axis=2).max(axis=1) if u.size else empty,
+        "rho_max": rho.max(axis=(1, 2)) if rho.size else empty,
+        "rho_mean": rho.mean(axis=(1, 2)) if rho.size else empty,
+        "torque_peak": np.abs(torques[:, followers]).max(axis=(1, 2)) if torques.size else empty,
+    }
+
+
 def _work(job: Job) -> Any:
     """Worker: one job (any kind), on the compiled physics when Numba is installed (same bits)."""
     from formation import compiled_physics
@@ -76,7 +102,15 @@ def _work(job: Job) -> Any:
         from formation.tools.experiments.reproduce import base_scenario
 
         _, name, seed, budget, controller = job
-        return simulate(base_scenario(name, None, seed, budget).with_overrides(controller=controller)).metrics()
+        return _summary(simulate(base_scenario(name, None, seed, budget).with_overrides(controller=controller)))
+    if kind == "scenario":
+        import tomllib
+
+        from formation import scenario as scenario_mod
+        from formation.simulation import simulate
+
+        with np.errstate(over="ignore", invalid="ignore"):  # a table may show a run that diverges
+            return _summary(simulate(scenario_mod.parse(tomllib.loads(job[1]), "docs-tables")))
     if kind == "evaluation":
         from formation.tools.experiments.tune_reproduce import run_one
 
@@ -87,6 +121,11 @@ def _work(job: Job) -> Any:
 
 def _cost(job: Job) -> float:
     """A rough relative cost, to start the longest runs first (1 kHz control costs ~10 times 100 Hz)."""
+    if job[0] == "scenario":
+        import tomllib
+
+        data = tomllib.loads(job[1])
+        return data["duration_s"] / 15.0 * (10.0 if data["rates"]["control_hz"] >= 1000 else 1.0)
     return 10.0 if job[0] == "reproduce" and job[1] == "paper" else 1.0
 
 
@@ -347,7 +386,12 @@ def _reproduce(scenario: str = "paper", seed: int | None = None, budget: float |
     """``reproduce``'s rows (its ``table``: indices, ratios to SOCA, effort) of those runs."""
     from formation.tools.experiments.reproduce import table as reproduce_table
 
-    return reproduce_table(dict(zip(REPRODUCE_LAWS, results(_reproduce_jobs(scenario, seed, budget)))))
+    return reproduce_table(dict(zip(REPRODUCE_LAWS, _metrics(_reproduce_jobs(scenario, seed, budget)))))
+
+
+def _metrics(jobs: list[Job]) -> list[dict[str, Any]]:
+    """metrics.json of each run of ``jobs`` (reproduce or scenario jobs)."""
+    return [r["metrics"] for r in results(jobs)]
 
 
 def _grouped(v: float) -> str:
@@ -415,7 +459,7 @@ def results_table1_effort() -> str:
     from formation.results import SETTLING_FRACTION
 
     rows = _reproduce()
-    metrics = dict(zip(REPRODUCE_LAWS, results(_reproduce_jobs())))
+    metrics = dict(zip(REPRODUCE_LAWS, _metrics(_reproduce_jobs())))
     e0 = {metrics[c]["settling_band_m"] / SETTLING_FRACTION for c in REPRODUCE_LAWS}
     assert len(e0) == 1, "every law starts from the same formation"
     lines = _law_header("")
@@ -634,3 +678,6 @@ def results_claim() -> str:
         row("the same tuned gains, 20 ms delay and 20 % loss on every share link", held_out("tuned", FAULTY)),
     ]
     return "\n".join(lines)
+
+
+from . import control_tables  # noqa: E402, F401  (registers the tables of control.md and robots.md)
