@@ -107,8 +107,12 @@ class Rogue:
     def forged_starts(self, roles: list[str]) -> list[tuple[str, str, str, str, dict[str, Any]]]:
         now = time.time()
         r = self.scenario.rates  # complete version 2 starts: refused for their roles and t0 alone
-        v2 = {"duration_s": float(self.scenario.duration_s), "physics_hz": r.physics_hz,
-              "sensor_hz": r.sensor_hz, "control_hz": r.control_hz}
+        v2 = {
+            "duration_s": float(self.scenario.duration_s),
+            "physics_hz": r.physics_hz,
+            "sensor_hz": r.sensor_hz,
+            "control_hz": r.control_hz,
+        }
         return [
             ("start with no roles", "ctl/start", "start", "launcher",
              {"t0_wall_s": now, "clock": self.clock, "roles": [], **v2}),
