@@ -30,6 +30,7 @@ if TYPE_CHECKING:
 FAKE_ROBOTS_ROLE = "ros2-fake-robot"
 BRIDGE_CMDS = ("ros2",)
 FINAL_DIAG_WAIT_S = 3.0  # after the teardown: how long to wait for a hand-started bridge's last diagnostics
+MAX_DIAG_BYTES = 1_000_000  # a robot side's diagnostics are a few kB
 GONE_GRACE_S = 0.3  # a bridge whose token is gone: its last diagnostics may still be on the way
 
 
@@ -95,6 +96,14 @@ def forgotten_bridge_hint(launcher: Launcher) -> str:
     )
 
 
+def _plain_json(body: dict[str, Any]) -> bool:
+    """``body`` is a JSON object of finite numbers, strings and lists, small enough for a report."""
+    try:
+        return len(json.dumps(body, allow_nan=False)) <= MAX_DIAG_BYTES
+    except (TypeError, ValueError):
+        return False
+
+
 class ExternalDiag:
     """The diagnostics of robot sides the launcher did not start (``--bridge`` without ``--bridge-cmd``: a
     bridge started by hand, perhaps on another host), as they publish them on ``diag/<role>``.
@@ -109,16 +118,19 @@ class ExternalDiag:
         self.latest: dict[str, dict[str, Any]] = {}
         self._gone_at: dict[str, float] = {}
         self._cond = threading.Condition()
+        self.dropped = 0  # diagnostics refused (not a JSON object of finite numbers, or too large)
         for role in roles:
             bus.subscribe(bus.keys.diag(role), "diag", partial(self._on_diag, role))
         bus.watch_alive(self._on_alive)
 
     def _on_diag(self, role: str, _env: Any, fields: dict[str, Any]) -> None:
         body = fields.get("body")
-        if fields.get("role") == role and isinstance(body, dict):
-            with self._cond:
-                self.latest[role] = body
-                self._cond.notify_all()
+        if not (fields.get("role") == role and isinstance(body, dict) and _plain_json(body)):
+            self.dropped += 1  # from the bus, for the report only: anything odd is counted, not written
+            return
+        with self._cond:
+            self.latest[role] = body
+            self._cond.notify_all()
 
     def _on_alive(self, role: str, up: bool) -> None:
         if role in self.roles:

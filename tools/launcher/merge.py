@@ -5,6 +5,7 @@ When the monitor's results are missing, E(t) and the indices come from the plant
 from __future__ import annotations
 
 import json
+import math
 from pathlib import Path
 from typing import TYPE_CHECKING, Any
 
@@ -75,6 +76,10 @@ def robot_sensor_rates(diag: dict[str, dict[str, Any]]) -> dict[str, float]:
     """Per robot, the sensor rate its robot side achieved (samples published per wall second): the
     emulator's one figure for each of its robots, a bridge's own per robot."""
     rates: dict[str, float] = {}
+
+    def plausible(hz: Any) -> bool:  # a hand-started bridge's figures came over the bus: checked
+        return isinstance(hz, (int, float)) and not isinstance(hz, bool) and math.isfinite(hz) and 0 <= hz < 1e6
+
     for name, d in diag.items():
         if not (name == "plant" or name.startswith("plant-")):
             continue
@@ -82,10 +87,10 @@ def robot_sensor_rates(diag: dict[str, dict[str, Any]]) -> dict[str, float]:
         if isinstance(robots, dict):  # a bridge: figures per robot
             for r, fig in robots.items():
                 hz = fig.get("achieved_sensor_hz") if isinstance(fig, dict) else None
-                if isinstance(hz, (int, float)):
+                if str(r).isdigit() and plausible(hz):
                     rates[str(r)] = float(hz)
-        elif isinstance(robots, list) and isinstance(d.get("achieved_sensor_hz"), (int, float)):
-            rates.update({str(r): float(d["achieved_sensor_hz"]) for r in robots})
+        elif isinstance(robots, list) and plausible(d.get("achieved_sensor_hz")):
+            rates.update({str(r): float(d["achieved_sensor_hz"]) for r in robots if str(r).isdigit()})
     return rates
 
 
@@ -137,6 +142,8 @@ def merge_results(launcher: Launcher, wall_s: float) -> dict[str, Any] | None:
         "recording": getattr(launcher, "recording_note", None),
         "restarts": dict(launcher.supervisor.restarts) if launcher.supervisor is not None else {},
     }
+    if external is not None:  # a hand-started bridge's diagnostics the launcher refused (not plain JSON)
+        metrics["run"]["external_diag_refused"] = external.dropped
     period_ms = 1000.0 / launcher.scenario.rates.sensor_hz
     # a hiccup is not a verdict: more than 1 % of the samples late by a period, or a p99 lateness of a
     # whole period, is

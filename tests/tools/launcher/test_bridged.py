@@ -111,6 +111,26 @@ def test_a_hand_started_bridges_diagnostics_over_zenoh_fill_realtime_and_the_sen
     assert saved["collected_over"] == "zenoh" and saved["robots"]["3"]["achieved_sensor_hz"] == 25.4
 
 
+def test_odd_diagnostics_from_the_bus_are_counted_and_never_written(tmp_path):
+    la = _bridged_launcher(tmp_path)
+    bus = FakeBus()
+    la.external_diag = ext = ExternalDiag(bus, la.external_roles())
+    on_diag = bus.subscribed[bus.keys.diag("plant/3-4")][1]
+    on_diag(None, {"role": "plant/3-4", "body": {**_bridge_diag(), "achieved_sensor_hz": float("nan")}})
+    on_diag(None, {"role": "plant/3-4", "body": [1, 2]})  # not an object
+    on_diag(None, {"role": "plant/3-4", "body": {"blob": "x" * 2_000_000}})  # far too large
+    assert ext.dropped == 3 and not ext.latest
+    # a plausible body whose robot keys are not ids: those entries are left out of the rates
+    odd = _bridge_diag()
+    odd["robots"] = {**odd["robots"], "three": {"achieved_sensor_hz": 1.0}, "7": {"achieved_sensor_hz": 1e300}}
+    on_diag(None, {"role": "plant/3-4", "body": odd})
+    (tmp_path / "metrics.json").write_text(json.dumps({"hardware": {"rates_achieved_hz": {"sensor": 50.0}}}))
+    merge_results(la, 1.0)
+    m = json.loads((tmp_path / "metrics.json").read_text())
+    assert m["run"]["external_diag_refused"] == 3
+    assert set(m["hardware"]["rates_achieved_hz"]["sensor_by_robot"]) == {"3", "4"}
+
+
 def test_a_bridges_own_file_in_the_run_directory_is_kept(tmp_path):
     la = _bridged_launcher(tmp_path)
     bus = FakeBus()
